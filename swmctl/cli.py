@@ -1,0 +1,181 @@
+"""The ``swmctl`` command line: a thin typer layer over the library API.
+
+Every command validates its input and turns a :class:`~swmctl.errors.SwmctlError` into one line
+on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+
+from swmctl.errors import NotAvailableYet, SwmctlError
+
+app = typer.Typer(
+    name="swmctl",
+    help="Semantic World Models: collect trajectories, build SAQA datasets, train the world model, "
+    "ask it about the future, plan with it and evaluate.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+console = Console(stderr=True)
+
+
+def _not_yet(command: str) -> None:
+    raise NotAvailableYet(f"'swmctl {command}' is not available yet in this version of swmctl")
+
+
+# --- collect -----------------------------------------------------------------------------------
+
+
+@app.command()
+def collect(
+    env: str = typer.Option("langtable", help="World: langtable | ogbench."),
+    seeds: str = typer.Option("0-9", help="Episode seeds: ranges and lists, e.g. '0-300' or '0-9,20,30-35'."),
+    policy: str = typer.Option("expert", help="expert (scripted oracle) | random (uniform actions) | noisy "
+                               "(oracle with noise) | play (OGBench)."),
+    task: Optional[str] = typer.Option(None, help="Task name, e.g. push_red_moon_to_blue_cube, reach_blue_cube, "
+                                       "separate_green_star. Required for expert and noisy."),
+    out: Path = typer.Option(..., help="Collection folder (created; re-running resumes it)."),
+    workers: int = typer.Option(1, min=1, help="Worker processes."),
+    ood: bool = typer.Option(False, "--ood", help="Out-of-distribution variant (LangTable: novel block set; "
+                             "OGBench: new background colour)."),
+    noise_scale: Optional[float] = typer.Option(None, help="Noisy expert: std of Gaussian action noise "
+                                                "(in action units; default per world)."),
+    random_prob: Optional[float] = typer.Option(None, help="Noisy expert: probability of a uniform random action."),
+    max_steps: Optional[int] = typer.Option(None, help="Episode length (default: the world's, e.g. 120 for LangTable)."),
+    episodes_per_shard: int = typer.Option(50, min=1, help="Episodes per HDF5 shard."),
+) -> None:
+    """Collect trajectories (frames, actions, privileged states) into HDF5 shards.
+
+    Resumable: finished episodes are kept, and re-running the same command skips them.
+    """
+    from swmctl.data.collect import collect as run_collect
+    from swmctl.envs import CollectConfig
+    from swmctl.utils.progress import collect_progress
+    from swmctl.utils.seeds import parse_seed_spec
+
+    seed_list = parse_seed_spec(seeds)
+    cfg = CollectConfig(env=env, policy=policy, task=task, ood=ood, noise_scale=noise_scale,
+                        random_prob=random_prob, max_steps=max_steps)
+    with collect_progress(len(seed_list)) as on_episode:
+        report = run_collect(cfg, seed_list, out, workers=workers, episodes_per_shard=episodes_per_shard,
+                             on_episode=on_episode)
+    out_console = Console()
+    if report.interrupted:
+        out_console.print(f"interrupted: {report.collected} new episodes kept in {out}; re-run the same command to resume")
+        raise typer.Exit(130)
+    out_console.print(
+        f"collected {report.collected} episodes ({report.skipped} already there) into {out}: "
+        f"{report.steps} steps in {report.wall_s:.1f} s = {report.steps_per_s:.1f} steps/s, "
+        f"success {report.successes}/{report.collected}, rendering {100 * report.render_share:.0f}% of episode time")
+
+
+# --- commands of the design that later issues build ----------------------------------------------
+
+
+@app.command("make-saqa")
+def make_saqa(
+    data_dir: list[Path] = typer.Argument(None, help="Collection folder(s) made by 'swmctl collect'."),
+    out: Optional[Path] = typer.Option(None, help="SAQA dataset folder."),
+    horizons: int = typer.Option(4, help="Horizons sampled per state."),
+    max_horizon: int = typer.Option(20, help="Largest horizon (actions) asked about."),
+    seed: int = typer.Option(0, help="Random seed of horizon and question sampling."),
+    stats: bool = typer.Option(False, "--stats", help="Print counts per family x answer x horizon bucket."),
+) -> None:
+    """Build a state-action-question-answer dataset from collected trajectories."""
+    _not_yet("make-saqa")
+
+
+@app.command()
+def train(
+    saqa: Optional[Path] = typer.Option(None, help="SAQA dataset folder (world model)."),
+    data: Optional[Path] = typer.Option(None, help="Collection folder (policies)."),
+    out: Optional[Path] = typer.Option(None, help="Run folder (checkpoints, logs)."),
+    kind: str = typer.Option("swm", help="swm (world model) | policy (diffusion base policy)."),
+    config: Optional[Path] = typer.Option(None, help="YAML config overriding the defaults."),
+    base_model: Optional[Path] = typer.Option(None, help="Local Hugging Face checkpoint (e.g. PaliGemma) to fine-tune."),
+    lora: bool = typer.Option(False, "--lora", help="Fine-tune with LoRA adapters (peft)."),
+    eval_only: bool = typer.Option(False, "--eval-only", help="Only evaluate --model on --saqa."),
+    model: Optional[Path] = typer.Option(None, help="Trained run folder (with --eval-only)."),
+) -> None:
+    """Train the Semantic World Model (default) or a base policy."""
+    _not_yet("train")
+
+
+@app.command()
+def ask(
+    image: Optional[Path] = typer.Argument(None, help="Current camera image (PNG)."),
+    questions: Optional[list[str]] = typer.Argument(None, help="One or more yes/no questions about the future."),
+    actions: Optional[Path] = typer.Option(None, help="Action sequence (.npy, shape (T, action_dim))."),
+    model: Optional[Path] = typer.Option(None, help="Trained run folder."),
+    json_out: bool = typer.Option(False, "--json", help="Print JSON for scripts."),
+) -> None:
+    """Ask the world model yes/no questions about the state after the actions."""
+    _not_yet("ask")
+
+
+@app.command()
+def plan(
+    model: Optional[Path] = typer.Option(None, help="Trained world-model run folder."),
+    task: Optional[str] = typer.Option(None, help="Task name (its YAML spec in templates/tasks/)."),
+    image: Optional[Path] = typer.Option(None, help="Current camera image (PNG)."),
+    planner: str = typer.Option("mppi", help="mppi | gradient."),
+    proposal: Optional[Path] = typer.Option(None, help="Initial action proposal (.npy) for gradient planning."),
+) -> None:
+    """Plan an action chunk that makes the task's desired answers likely."""
+    _not_yet("plan")
+
+
+@app.command("eval")
+def eval_cmd(
+    task: Optional[str] = typer.Option(None, help="Task name."),
+    model: Optional[Path] = typer.Option(None, help="World-model run folder."),
+    policy: Optional[Path] = typer.Option(None, help="Base-policy run folder."),
+    planner: str = typer.Option("mppi", help="mppi | gradient."),
+    seeds: str = typer.Option("6000-6049", help="Evaluation seeds."),
+    ood: bool = typer.Option(False, "--ood", help="Out-of-distribution variant."),
+) -> None:
+    """Closed-loop evaluation: success rate with a 95% interval."""
+    _not_yet("eval")
+
+
+@app.command("bench-speed")
+def bench_speed(
+    model: Optional[Path] = typer.Option(None, help="World-model run folder (default: an untrained default model)."),
+) -> None:
+    """Time one planned action chunk for MPPI and gradient planning."""
+    _not_yet("bench-speed")
+
+
+def main() -> None:
+    """Console entry point."""
+    try:
+        app(standalone_mode=False)
+    except SwmctlError as e:
+        console.print(f"[red]error:[/red] {e}", highlight=False, soft_wrap=True)
+        sys.exit(2)
+    except typer.Exit as e:
+        sys.exit(e.exit_code)
+    except typer.Abort:
+        console.print("aborted")
+        sys.exit(130)
+    except KeyboardInterrupt:
+        console.print("interrupted")
+        sys.exit(130)
+    except Exception as e:  # click usage errors arrive here in non-standalone mode
+        import click
+
+        if isinstance(e, click.exceptions.ClickException):
+            e.show()
+            sys.exit(e.exit_code)
+        raise
+
+
+if __name__ == "__main__":
+    main()

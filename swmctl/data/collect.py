@@ -1,0 +1,222 @@
+"""``swmctl collect``: run a policy over many seeds in parallel, resumably, into HDF5 shards."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import re
+import signal
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import h5py
+
+from swmctl.data.store import (
+    MANIFEST,
+    STAGING,
+    assemble_shard,
+    new_manifest,
+    save_manifest,
+    write_episode_file,
+)
+from swmctl.envs import CollectConfig, get_world
+from swmctl.errors import SwmctlError
+
+_STAGED = re.compile(r"^ep_(\d+)\.hdf5$")
+_SHARD = re.compile(r"^shard_(\d+)\.hdf5$")
+
+
+@dataclass
+class CollectReport:
+    out: Path
+    requested: int
+    skipped: int = 0  # already in the collection before this run
+    collected: int = 0
+    successes: int = 0  # among the episodes collected by this run
+    steps: int = 0
+    wall_s: float = 0.0
+    episode_s: float = 0.0  # summed over workers
+    render_s: float = 0.0
+    physics_s: float = 0.0
+    interrupted: bool = False
+    seed_success: dict[int, bool] = field(default_factory=dict)
+
+    @property
+    def steps_per_s(self) -> float:
+        return self.steps / self.wall_s if self.wall_s > 0 else 0.0
+
+    @property
+    def render_share(self) -> float:
+        return self.render_s / self.episode_s if self.episode_s > 0 else 0.0
+
+    @property
+    def success_rate(self) -> float:
+        return self.successes / self.collected if self.collected else 0.0
+
+
+# --- worker side -------------------------------------------------------------------------------
+
+_WORLD_CACHE: dict[str, Any] = {}
+
+
+def _worker_init() -> None:
+    # The parent handles Ctrl-C; workers just get terminated.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "LP_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
+def _run_one(job: tuple[dict[str, Any], int, str]) -> dict[str, Any]:
+    cfg_dict, seed, staging = job
+    cfg = CollectConfig.from_dict(cfg_dict)
+    world = _WORLD_CACHE.get(cfg.env)
+    if world is None:
+        world = _WORLD_CACHE[cfg.env] = get_world(cfg.env)
+    ep, timings = world.collect_episode(cfg, seed)
+    write_episode_file(Path(staging) / f"ep_{seed:07d}.hdf5", ep)
+    return {"seed": seed, "success": bool(ep.attrs.get("success", False)), "steps": ep.num_steps,
+            "total": timings.total, "render": timings.render, "physics": timings.physics}
+
+
+# --- parent side -------------------------------------------------------------------------------
+
+
+def _recover(out: Path, manifest: dict[str, Any]) -> dict[int, Path]:
+    """Bring the folder to a consistent state after a crash; return staged episodes by seed."""
+    listed = {s["file"] for s in manifest["shards"]}
+    for p in out.iterdir():
+        if _SHARD.match(p.name) and p.name not in listed:
+            p.unlink()  # packed but the manifest never saw it: its episodes are still staged
+        elif p.name.startswith(".") and p.name.endswith(".partial"):
+            p.unlink()
+    staged: dict[int, Path] = {}
+    for p in (out / STAGING).iterdir():
+        m = _STAGED.match(p.name)
+        if p.name.endswith(".partial"):
+            p.unlink()  # an episode that was in flight when the run died
+        elif m:
+            seed = int(m.group(1))
+            if str(seed) in manifest["episodes"]:
+                p.unlink()  # packed already; the delete after packing was interrupted
+            else:
+                staged[seed] = p
+    return staged
+
+
+def _pack(out: Path, manifest: dict[str, Any], files: list[Path], env_meta: dict[str, Any]) -> None:
+    name = f"shard_{len(manifest['shards']):05d}.hdf5"
+    files = sorted(files)
+    packed = assemble_shard(out / name, files, env_meta)
+    summaries = {}
+    with h5py.File(out / name, "r") as f:
+        for seed, key in packed:
+            g = f["data"][key]
+            summaries[seed] = {"file": name, "demo": key, "num_steps": int(g.attrs["num_samples"]),
+                               "success": bool(g.attrs.get("success", False))}
+    manifest["shards"].append({"file": name, "seeds": [s for s, _ in packed]})
+    manifest["episodes"].update({str(s): v for s, v in summaries.items()})
+    save_manifest(out, manifest)
+    for p in files:
+        p.unlink(missing_ok=True)
+
+
+def collect(
+    cfg: CollectConfig,
+    seeds: list[int],
+    out: str | os.PathLike,
+    workers: int = 1,
+    episodes_per_shard: int = 50,
+    on_episode: Callable[[dict[str, Any], CollectReport], None] | None = None,
+) -> CollectReport:
+    """Collect one episode per seed into ``out``; seeds already there are skipped.
+
+    ``on_episode`` is called after each finished episode (the CLI's progress bar uses it).
+    A KeyboardInterrupt stops the workers, keeps every finished episode and returns a report
+    with ``interrupted=True``.
+    """
+    if workers < 1:
+        raise SwmctlError(f"--workers must be >= 1, got {workers}")
+    if episodes_per_shard < 1:
+        raise SwmctlError(f"--episodes-per-shard must be >= 1, got {episodes_per_shard}")
+    if not seeds:
+        raise SwmctlError("no seeds to collect")
+    world = get_world(cfg.env)
+    cfg = world.check_config(cfg)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise SwmctlError(f"--out {out} exists and is not a folder")
+    (out / STAGING).mkdir(parents=True, exist_ok=True)
+    mpath = out / MANIFEST
+    if mpath.exists():
+        import json
+
+        try:
+            manifest = json.loads(mpath.read_text())
+        except json.JSONDecodeError as e:
+            raise SwmctlError(f"corrupt manifest {mpath}: {e}") from None
+        if manifest.get("config") != cfg.to_dict():
+            raise SwmctlError(
+                f"{out} already holds a different collection ({_describe(manifest.get('config', {}))}); "
+                "use another --out")
+    else:
+        manifest = new_manifest(cfg.to_dict())
+        save_manifest(out, manifest)
+    env_meta = world.env_meta(cfg)
+    staged = _recover(out, manifest)
+
+    done = {int(s) for s in manifest["episodes"]} | set(staged)
+    todo = [s for s in seeds if s not in done]
+    report = CollectReport(out=out, requested=len(seeds), skipped=len(seeds) - len(todo))
+    pending: list[Path] = list(staged.values())
+    t0 = time.perf_counter()
+
+    def finished(res: dict[str, Any]) -> None:
+        report.collected += 1
+        report.successes += int(res["success"])
+        report.steps += res["steps"]
+        report.episode_s += res["total"]
+        report.render_s += res["render"]
+        report.physics_s += res["physics"]
+        report.seed_success[res["seed"]] = res["success"]
+        report.wall_s = time.perf_counter() - t0
+        pending.append(out / STAGING / f"ep_{res['seed']:07d}.hdf5")
+        if len(pending) >= episodes_per_shard:
+            _pack(out, manifest, pending[:episodes_per_shard], env_meta)
+            del pending[:episodes_per_shard]
+        if on_episode is not None:
+            on_episode(res, report)
+
+    jobs = [(cfg.to_dict(), s, str(out / STAGING)) for s in todo]
+    pool = None
+    try:
+        if workers == 1 or len(jobs) <= 1:
+            for job in jobs:
+                finished(_run_one(job))
+        else:
+            pool = mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_worker_init)
+            for res in pool.imap_unordered(_run_one, jobs):
+                finished(res)
+            pool.close()
+            pool.join()
+            pool = None
+    except KeyboardInterrupt:
+        report.interrupted = True
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+    # Pack what is left so a finished run leaves no staging files. After an interrupt the
+    # staged episodes are kept as they are; the next run packs them.
+    if not report.interrupted:
+        while pending:
+            _pack(out, manifest, pending[:episodes_per_shard], env_meta)
+            del pending[:episodes_per_shard]
+    report.wall_s = time.perf_counter() - t0
+    return report
+
+
+def _describe(cfg: dict[str, Any]) -> str:
+    keys = ("env", "policy", "task", "ood")
+    return ", ".join(f"{k}={cfg.get(k)}" for k in keys)

@@ -1,0 +1,56 @@
+"""What every simulated world provides to the rest of swmctl.
+
+A *world* (LangTable, OGBench cubes) is a module exposing a :class:`World` object. The data
+layer only talks to this interface, so adding a world never touches ``swmctl.data``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol
+
+from swmctl.data.episode import Episode
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """What to collect: the same config produces the same episode for the same seed."""
+
+    env: str
+    policy: str  # "expert" | "random" | "noisy" | "play" (which ones a world supports varies)
+    task: str | None = None  # a task name such as "push_red_moon_to_blue_cube"; None for task-free data
+    ood: bool = False  # out-of-distribution variant (LangTable: novel block set; OGBench: background)
+    noise_scale: float | None = None  # noisy expert: Gaussian action noise (None = world default)
+    random_prob: float | None = None  # noisy expert: probability of a uniform random action
+    max_steps: int | None = None  # None = the world's episode length
+    extra: dict[str, Any] = field(default_factory=dict)  # world-specific options
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "CollectConfig":
+        return cls(**d)
+
+
+@dataclass
+class EpisodeTimings:
+    """Where the time of one episode went (seconds)."""
+
+    total: float = 0.0
+    render: float = 0.0
+    physics: float = 0.0
+
+
+class World(Protocol):
+    name: str
+    policies: tuple[str, ...]
+
+    def check_config(self, cfg: CollectConfig) -> CollectConfig:
+        """Validate ``cfg`` (raise :class:`~swmctl.errors.SwmctlError`) and fill world defaults."""
+
+    def collect_episode(self, cfg: CollectConfig, seed: int) -> tuple[Episode, EpisodeTimings]:
+        """Run one episode from ``reset(seed=seed)`` with the configured policy."""
+
+    def env_meta(self, cfg: CollectConfig) -> dict[str, Any]:
+        """Environment description stored with every shard (robomimic's ``env_args``)."""
