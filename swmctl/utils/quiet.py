@@ -1,4 +1,4 @@
-"""Silence C libraries that print to the process's stdout (e.g. pybullet on import)."""
+"""Silence C libraries that write to the process's stderr (pybullet prints its build time on import)."""
 
 from __future__ import annotations
 
@@ -9,14 +9,14 @@ from typing import Iterator
 
 
 @contextmanager
-def quiet_stdout() -> Iterator[None]:
-    """Redirect file descriptor 1 to /dev/null for the duration of the block."""
+def quiet_stderr() -> Iterator[None]:
+    """Redirect file descriptor 2 to /dev/null for the duration of the block."""
     try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # pytest capture or no real stdout
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stderr (e.g. captured)
         yield
         return
-    sys.stdout.flush()
+    sys.stderr.flush()
     saved = os.dup(fd)
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:

@@ -4,4 +4,10 @@ from swmctl.envs.langtable.blocks import BLOCK_SETS
 from swmctl.envs.langtable.env import LangTableEnv
 from swmctl.envs.langtable.tasks import Task, parse_task
 
+import gymnasium as _gym
+
+if "swmctl/LangTable-v0" not in _gym.registry:
+    _gym.register("swmctl/LangTable-v0", entry_point="swmctl.envs.langtable.env:LangTableEnv",
+                  max_episode_steps=None)
+
 __all__ = ["BLOCK_SETS", "LangTableEnv", "Task", "parse_task"]

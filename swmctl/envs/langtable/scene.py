@@ -13,12 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swmctl.utils.quiet import quiet_stdout
-
-with quiet_stdout():  # pybullet prints its build time on import; keep CLI output clean
-    import pybullet as pb
-
 from swmctl.envs.langtable import blocks as B
+from swmctl.utils.quiet import quiet_stderr
+
+with quiet_stderr():  # pybullet prints its build time on import
+    import pybullet as pb
 
 # Workspace (metres). "up" in the image is -x, "left" is -y.
 X_MIN, X_MAX = 0.15, 0.60

@@ -1,0 +1,39 @@
+"""The command line: every subcommand has --help; bad input gives one line and exit code 2."""
+
+import subprocess
+import sys
+
+import pytest
+
+COMMANDS = ["collect", "make-saqa", "train", "ask", "plan", "eval", "bench-speed"]
+
+
+def swmctl(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "swmctl", *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("cmd", COMMANDS)
+def test_every_command_has_help(cmd):
+    r = swmctl(cmd, "--help")
+    assert r.returncode == 0 and "Usage" in r.stdout and len(r.stdout) > 200
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["collect", "--seeds", "5-2", "--out", "X"], "bad seed range"),
+    (["collect", "--seeds", "0-1", "--env", "mars", "--out", "X"], "unknown env"),
+    (["collect", "--seeds", "0", "--policy", "expert", "--out", "X"], "needs --task"),
+    (["collect", "--seeds", "0", "--task", "push_red_moon_to_moon", "--out", "X"], "unknown task"),
+])
+def test_bad_collect_input_is_one_line_exit_2(tmp_path, args, msg):
+    args = [a if a != "X" else str(tmp_path / "out") for a in args]
+    r = swmctl(*args)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and msg in lines[0] and "Traceback" not in r.stderr
+
+
+def test_collect_prints_a_summary(tmp_path):
+    r = swmctl("collect", "--seeds", "0-1", "--policy", "expert", "--task", "reach_blue_cube",
+               "--out", str(tmp_path / "c"))
+    assert r.returncode == 0, r.stderr
+    assert "collected 2 episodes" in r.stdout and "steps/s" in r.stdout and "success 2/2" in r.stdout
