@@ -166,3 +166,16 @@ def test_separate_reset_places_avoid_blocks_touching():
     for a in g["avoid"]:
         assert np.linalg.norm(info["block_xy"][info["block_names"].index(a)] - c) < 0.08
     env.close()
+
+
+def test_play_policy_moves_blocks_for_the_whole_episode(tmp_path):
+    from swmctl.data.collect import collect
+    from swmctl.data.store import TrajectoryStore
+    from swmctl.envs import CollectConfig
+
+    cfg = CollectConfig(env="langtable", policy="play", max_steps=60)
+    collect(cfg, [0], tmp_path / "p")
+    ep = TrajectoryStore(tmp_path / "p").load(0)
+    assert ep.num_steps == 60  # play does not stop early
+    moved = np.linalg.norm(ep.states["block_xy"][-1] - ep.states["block_xy"][0], axis=1)
+    assert (moved > 0.04).sum() >= 1

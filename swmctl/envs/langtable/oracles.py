@@ -15,7 +15,7 @@ import numpy as np
 from swmctl.envs.langtable import scene as S
 from swmctl.envs.langtable.blocks import block_radius
 from swmctl.envs.langtable.env import ACTION_LIMIT
-from swmctl.envs.langtable.tasks import SEPARATE_DIST, Subgoal
+from swmctl.envs.langtable.tasks import SEPARATE_DIST, Subgoal, subgoal_done
 
 RANDOM_LIMIT = 0.025  # the paper's fork: suboptimal actions uniform in [-0.025, 0.025]
 PUSH_CONTACT_GAP = 0.012  # peg surface to block surface when lining up behind a block
@@ -237,3 +237,41 @@ class NoisyPolicy:
             return self.rng.uniform(-self.limit, self.limit, 2).astype(np.float32)
         noisy = a + self.rng.normal(0.0, self.noise_scale, 2)
         return np.clip(noisy, -ACTION_LIMIT, ACTION_LIMIT).astype(np.float32)
+
+
+class PlayPolicy:
+    """Scripted play: chains random reach and push subgoals for the whole episode.
+
+    Expert-quality motion that covers the board, for world-model data (episodes do not stop at
+    a success). A subgoal is dropped for a new one when it is achieved or after ``patience`` steps.
+    """
+
+    def __init__(self, push_prob: float = 0.7, patience: int = 40):
+        self.push_prob, self.patience = push_prob, patience
+        self.rng = np.random.default_rng(0)
+        self.current: SubgoalOracle | None = None
+        self.age = 0
+
+    def reset(self, info: dict[str, Any], rng: np.random.Generator) -> None:
+        self.rng = rng
+        self.current = None
+
+    def _new_subgoal(self, names: list[str]) -> SubgoalOracle:
+        a, b = self.rng.choice(len(names), size=2, replace=False)
+        if self.rng.random() < self.push_prob:
+            g = Subgoal("push", names[a], other=names[b])
+        else:
+            g = Subgoal("reach", names[a])
+        self.age = 0
+        return SubgoalOracle(g, names)
+
+    def act(self, info: dict[str, Any]) -> np.ndarray:
+        names = list(info["block_names"])
+        if self.current is not None:
+            done = subgoal_done(self.current.g, tuple(names), np.asarray(info["peg_xy"]), np.asarray(info["block_xy"]))
+            if done or self.age >= self.patience:
+                self.current = None
+        if self.current is None:
+            self.current = self._new_subgoal(names)
+        self.age += 1
+        return self.current.act(info)

@@ -12,7 +12,7 @@ from swmctl.data.episode import Episode
 from swmctl.envs.base import CollectConfig, EpisodeTimings
 from swmctl.envs.langtable import scene as S
 from swmctl.envs.langtable.env import EPISODE_STEPS, LangTableEnv
-from swmctl.envs.langtable.oracles import RANDOM_LIMIT, NoisyPolicy, Policy, RandomPolicy, TaskOracle
+from swmctl.envs.langtable.oracles import RANDOM_LIMIT, NoisyPolicy, PlayPolicy, Policy, RandomPolicy, TaskOracle
 from swmctl.envs.langtable.tasks import block_set_for, parse_task
 from swmctl.errors import SwmctlError
 
@@ -27,12 +27,14 @@ def make_policy(cfg: CollectConfig) -> Policy:
         return NoisyPolicy(TaskOracle(), cfg.noise_scale, cfg.random_prob)
     if cfg.policy == "random":
         return RandomPolicy(RANDOM_LIMIT)
+    if cfg.policy == "play":
+        return PlayPolicy()
     raise SwmctlError(f"unknown LangTable policy {cfg.policy!r}")
 
 
 class LangTableWorld:
     name = "langtable"
-    policies = ("expert", "noisy", "random")
+    policies = ("expert", "noisy", "random", "play")
 
     def __init__(self) -> None:
         self._envs: dict[tuple, LangTableEnv] = {}
@@ -63,10 +65,12 @@ class LangTableWorld:
             "image_size": [S.IMAGE_H, S.IMAGE_W], "action_limit": 0.03}}
 
     def _env(self, cfg: CollectConfig) -> LangTableEnv:
-        key = (cfg.task, cfg.ood, cfg.max_steps)
+        key = (cfg.task, cfg.ood, cfg.max_steps, cfg.policy == "play")
         env = self._envs.get(key)
         if env is None:
-            env = self._envs[key] = LangTableEnv(task=cfg.task, ood=cfg.ood, max_steps=cfg.max_steps)
+            # Play data runs the whole episode: it does not stop at a task's success.
+            env = self._envs[key] = LangTableEnv(task=cfg.task, ood=cfg.ood, max_steps=cfg.max_steps,
+                                                 terminate_on_success=cfg.policy != "play")
         return env
 
     def collect_episode(self, cfg: CollectConfig, seed: int) -> tuple[Episode, EpisodeTimings]:
