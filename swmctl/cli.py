@@ -38,7 +38,7 @@ def collect(
     env: str = typer.Option("langtable", help="World: langtable | ogbench."),
     seeds: str = typer.Option("0-9", help="Episode seeds: ranges and lists, e.g. '0-300' or '0-9,20,30-35'."),
     policy: str = typer.Option("expert", help="expert (scripted oracle) | random (uniform actions) | noisy "
-                               "(oracle with noise) | play (OGBench)."),
+                               "(oracle with noise) | play (scripted play: chained random subgoals)."),
     task: Optional[str] = typer.Option(None, help="Task name, e.g. push_red_moon_to_blue_cube, reach_blue_cube, "
                                        "separate_green_star. Required for expert and noisy."),
     out: Path = typer.Option(..., help="Collection folder (created; re-running resumes it)."),
@@ -56,13 +56,14 @@ def collect(
     Resumable: finished episodes are kept, and re-running the same command skips them.
     """
     from swmctl.data.collect import collect as run_collect
-    from swmctl.envs import CollectConfig
+    from swmctl.envs import CollectConfig, get_world
     from swmctl.utils.progress import collect_progress
     from swmctl.utils.seeds import parse_seed_spec
 
     seed_list = parse_seed_spec(seeds)
     cfg = CollectConfig(env=env, policy=policy, task=task, ood=ood, noise_scale=noise_scale,
                         random_prob=random_prob, max_steps=max_steps)
+    get_world(env).check_config(cfg)  # fail on bad input before the progress bar starts
     with collect_progress(len(seed_list)) as on_episode:
         report = run_collect(cfg, seed_list, out, workers=workers, episodes_per_shard=episodes_per_shard,
                              on_episode=on_episode)
@@ -86,10 +87,26 @@ def make_saqa(
     horizons: int = typer.Option(4, help="Horizons sampled per state."),
     max_horizon: int = typer.Option(20, help="Largest horizon (actions) asked about."),
     seed: int = typer.Option(0, help="Random seed of horizon and question sampling."),
-    stats: bool = typer.Option(False, "--stats", help="Print counts per family x answer x horizon bucket."),
+    stats: bool = typer.Option(False, "--stats", help="Print counts per family x answer x horizon bucket, "
+                               "before and after balancing (alone with --out: of an existing dataset)."),
+    per_family: int = typer.Option(2, help="Questions per family per (state, horizon)."),
+    balance: bool = typer.Option(False, "--balance", help="Balance yes/no answers within each family while "
+                                 "generating (training can also balance with sampling weights)."),
+    test_seeds: Optional[str] = typer.Option(None, help="Held-out episode seeds, e.g. '250-300' (default: "
+                                             "a fixed 10% of seeds by a hash of the seed)."),
+    test_fraction: Optional[float] = typer.Option(None, help="Held-out fraction of seeds (fixed per-seed hash)."),
+    stats_split: str = typer.Option("train", help="Split the --stats tables show: train | test | ood | all."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
-    """Build a state-action-question-answer dataset from collected trajectories."""
-    _not_yet("make-saqa")
+    """Build a state-action-question-answer dataset from collected trajectories.
+
+    Rows reference frames and actions by (collection, seed, start, horizon): saqa.parquet, meta.json, stats.json.
+    """
+    from swmctl.data.saqa.cli_impl import run_make_saqa
+
+    run_make_saqa(data_dir or [], out, horizons=horizons, max_horizon=max_horizon, seed=seed, stats=stats,
+                  per_family=per_family, balance=balance, test_seeds=test_seeds, test_fraction=test_fraction,
+                  stats_split=stats_split, progress=progress)
 
 
 @app.command()

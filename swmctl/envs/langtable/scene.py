@@ -45,6 +45,24 @@ CAMERA_UP = (-0.809, 0.0, 0.588)
 CAMERA_FOV = 38.61
 
 
+def camera_matrix(image_w: int = IMAGE_W, image_h: int = IMAGE_H) -> np.ndarray:
+    """The 4x4 world -> clip matrix of the LangTable camera (projection @ view)."""
+    view = np.asarray(pb.computeViewMatrix(CAMERA_EYE, CAMERA_TARGET, CAMERA_UP)).reshape(4, 4).T
+    proj = np.asarray(pb.computeProjectionMatrixFOV(CAMERA_FOV, image_w / image_h, 0.01, 10.0)).reshape(4, 4).T
+    return proj @ view
+
+
+def world_to_pixel(xyz: np.ndarray, image_w: int = IMAGE_W, image_h: int = IMAGE_H) -> np.ndarray:
+    """Project world points (..., 3) to (column, row) pixel coordinates (..., 2) of the camera image."""
+    xyz = np.asarray(xyz, dtype=np.float64)
+    hom = np.concatenate([xyz, np.ones(xyz.shape[:-1] + (1,))], -1)
+    clip = hom @ camera_matrix(image_w, image_h).T
+    ndc = clip[..., :2] / clip[..., 3:4]
+    col = (ndc[..., 0] + 1) / 2 * image_w
+    row = (1 - ndc[..., 1]) / 2 * image_h
+    return np.stack([col, row], -1)
+
+
 @dataclass
 class SceneTimers:
     physics: float = 0.0
