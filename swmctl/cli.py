@@ -38,9 +38,11 @@ def collect(
     env: str = typer.Option("langtable", help="World: langtable | ogbench."),
     seeds: str = typer.Option("0-9", help="Episode seeds: ranges and lists, e.g. '0-300' or '0-9,20,30-35'."),
     policy: str = typer.Option("expert", help="expert (scripted oracle) | random (uniform actions) | noisy "
-                               "(oracle with noise) | play (scripted play: chained random subgoals)."),
-    task: Optional[str] = typer.Option(None, help="Task name, e.g. push_red_moon_to_blue_cube, reach_blue_cube, "
-                                       "separate_green_star. Required for expert and noisy."),
+                               "(oracle with noise) | play (scripted play) | mix (OGBench: noisy expert on "
+                               "even seeds, play on odd, the paper's suboptimal data)."),
+    task: Optional[str] = typer.Option(None, help="Task name: LangTable push_red_moon_to_blue_cube, reach_blue_cube, "
+                                       "separate_green_star; OGBench reach_red, stack_blue_yellow. Required for "
+                                       "expert and noisy."),
     out: Path = typer.Option(..., help="Collection folder (created; re-running resumes it)."),
     workers: int = typer.Option(1, min=1, help="Worker processes."),
     ood: bool = typer.Option(False, "--ood", help="Out-of-distribution variant (LangTable: novel block set; "

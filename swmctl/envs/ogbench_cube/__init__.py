@@ -1,0 +1,1 @@
+"""OGBench four-cube world (issue 3). Import submodules directly; nothing here loads MuJoCo."""
