@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from swmctl.envs.langtable import LangTableEnv
-from swmctl.envs.langtable.oracles import TaskOracle
+from swmctl.envs.langtable.oracles import run_oracle
 from swmctl.utils.seeds import format_seed_spec, parse_seed_spec
 
 DEFAULT_TASKS = ["reach_blue_cube", "reach_red_moon", "separate_green_star", "separate_blue_cube",
@@ -25,15 +25,9 @@ def run(task: str, seeds: list[int], ood: bool = False) -> tuple[list[int], floa
     failures = []
     lengths = []
     for seed in seeds:
-        _, info = env.reset(seed=seed)
-        policy = TaskOracle()
-        policy.reset(info, np.random.default_rng(seed))
-        for step in range(env.max_steps):
-            _, _, term, trunc, info = env.step(policy.act(info))
-            if term or trunc:
-                break
-        lengths.append(step + 1)
-        if not info["success"]:
+        success, steps, _ = run_oracle(env, seed)
+        lengths.append(steps)
+        if not success:
             failures.append(seed)
     env.close()
     return failures, float(np.mean(lengths))

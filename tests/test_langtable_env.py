@@ -9,7 +9,7 @@ from gymnasium.utils.env_checker import check_env
 from swmctl.envs.langtable import LangTableEnv, parse_task
 from swmctl.envs.langtable.blocks import BLOCK_SETS
 from swmctl.envs.langtable.env import ACTION_LIMIT
-from swmctl.envs.langtable.oracles import TaskOracle
+from swmctl.envs.langtable.oracles import run_oracle
 from swmctl.envs.langtable.tasks import TaskProgress, subgoal_done
 from swmctl.errors import SwmctlError
 
@@ -144,15 +144,9 @@ def test_tasks_start_unsolved_and_the_oracle_solves_them(task):
     env = LangTableEnv(task=task, render_mode=None)
     solved = 0
     for seed in range(5):
-        _, info = env.reset(seed=seed)
-        assert not info["success"]
-        pol = TaskOracle()
-        pol.reset(info, np.random.default_rng(seed))
-        for _ in range(env.max_steps):
-            _, _, term, trunc, info = env.step(pol.act(info))
-            if term or trunc:
-                break
-        solved += info["success"]
+        success, _, start = run_oracle(env, seed)
+        assert not start["success"]
+        solved += success
     env.close()
     assert solved == 5
 

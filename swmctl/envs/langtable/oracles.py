@@ -275,3 +275,20 @@ class PlayPolicy:
             self.current = self._new_subgoal(names)
         self.age += 1
         return self.current.act(info)
+
+
+def run_oracle(env: Any, seed: int) -> tuple[bool, int, dict[str, Any]]:
+    """Run the task oracle in ``env`` from ``reset(seed=seed)`` to the end of the episode.
+
+    Returns (success, steps taken, the info of the reset).
+    """
+    _, start_info = env.reset(seed=seed)
+    policy = TaskOracle()
+    policy.reset(start_info, np.random.default_rng(seed))
+    info, steps = start_info, 0
+    while steps < env.max_steps:
+        _, _, terminated, truncated, info = env.step(policy.act(info))
+        steps += 1
+        if terminated or truncated:
+            break
+    return bool(info["success"]), steps, start_info
