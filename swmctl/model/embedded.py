@@ -1,0 +1,215 @@
+"""The embedded world model: small, trained from scratch on a CPU, differentiable in the actions.
+
+Inputs and output are those of the paper's model: the current image, one projected embedding per
+action (``action_projector``: act_dim -> d_model), the question text; p(answer) from a classifier
+over the answer vocabulary. Inside, the question acts *multiplicatively* on the image (a tiny
+late-fusion transformer cannot learn opposite questions about one image, see
+shared/reference/models-on-cpu.md):
+
+1. a conv encoder (with x/y coordinate channels) turns the image into a feature map; it does not
+   depend on the question, so one image is encoded once for all its questions and candidates;
+2. the question encoder yields a question vector and ``n_roles`` role vectors (the objects the
+   question names); each role, and one learned query for the robot, attends over the feature map
+   (query . key products: the multiplicative path) giving a pooled feature and an expected
+   position per object;
+3. a dynamics transformer reads the object tokens and one token per action and updates the
+   objects' features and positions to the state after the actions;
+4. an answer head, FiLM-modulated by the question, reads the current and predicted object
+   features and positions and classifies the answer.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from transformers import PretrainedConfig, PreTrainedModel
+
+
+class EmbeddedSWMConfig(PretrainedConfig):
+    model_type = "swm_embedded"
+
+    def __init__(self, vocab_size: int = 64, action_dim: int = 2, max_actions: int = 32,
+                 image_size: tuple[int, int] = (90, 160), d_model: int = 64, conv_channels: int = 64,
+                 question_layers: int = 2, dynamics_layers: int = 2, n_heads: int = 4, n_roles: int = 2,
+                 max_question_len: int = 32, head_hidden: int = 256, n_answers: int = 2,
+                 pad_token_id: int = 0, **kwargs):
+        self.vocab_size = vocab_size
+        self.action_dim = action_dim
+        self.max_actions = max_actions
+        self.image_size = list(image_size)
+        self.d_model = d_model
+        self.conv_channels = conv_channels
+        self.question_layers = question_layers
+        self.dynamics_layers = dynamics_layers
+        self.n_heads = n_heads
+        self.n_roles = n_roles
+        self.max_question_len = max_question_len
+        self.head_hidden = head_hidden
+        self.n_answers = n_answers
+        super().__init__(pad_token_id=pad_token_id, **kwargs)
+
+
+def _group_norm(c: int) -> nn.GroupNorm:
+    return nn.GroupNorm(8, c)
+
+
+def _encoder_layer(d: int, heads: int) -> nn.TransformerEncoderLayer:
+    return nn.TransformerEncoderLayer(d, heads, 4 * d, dropout=0.0, batch_first=True, norm_first=True)
+
+
+class ConvEncoder(nn.Module):
+    """Image (B, 3, H, W) in [0, 1] -> feature map (B, C, H/4, W/4)."""
+
+    def __init__(self, c: int):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Conv2d(5, 32, 3, 2, 1), _group_norm(32), nn.ReLU(),
+            nn.Conv2d(32, c, 3, 2, 1), _group_norm(c), nn.ReLU(),
+            nn.Conv2d(c, c, 3, 1, 1), _group_norm(c), nn.ReLU(),
+            nn.Conv2d(c, c, 3, 1, 1), _group_norm(c), nn.ReLU(),
+            nn.Conv2d(c, c, 1))
+
+    def forward(self, img: torch.Tensor) -> torch.Tensor:
+        b, _, h, w = img.shape
+        ys = torch.linspace(-1, 1, h, device=img.device, dtype=img.dtype).view(1, 1, h, 1).expand(b, 1, h, w)
+        xs = torch.linspace(-1, 1, w, device=img.device, dtype=img.dtype).view(1, 1, 1, w).expand(b, 1, h, w)
+        return self.net(torch.cat([img, ys, xs], 1))
+
+
+class QuestionEncoder(nn.Module):
+    """Token ids (Q, L) -> question vector (Q, d) and role vectors (Q, R, d)."""
+
+    def __init__(self, cfg: EmbeddedSWMConfig):
+        super().__init__()
+        d = cfg.d_model
+        self.embed = nn.Embedding(cfg.vocab_size, d, padding_idx=cfg.pad_token_id)
+        self.pos = nn.Embedding(cfg.max_question_len, d)
+        self.encoder = nn.TransformerEncoder(_encoder_layer(d, cfg.n_heads), cfg.question_layers,
+                                             enable_nested_tensor=False)
+        self.roles = nn.Parameter(torch.randn(cfg.n_roles, d) * 0.5)
+
+    def forward(self, ids: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        pad = ~mask
+        x = self.embed(ids) + self.pos(torch.arange(ids.shape[1], device=ids.device))
+        x = self.encoder(x, src_key_padding_mask=pad)
+        att = torch.einsum("rd,qld->qrl", self.roles, x) / math.sqrt(x.shape[-1])
+        att = att.masked_fill(pad[:, None], float("-inf")).softmax(-1)
+        roles = torch.einsum("qrl,qld->qrd", att, x)
+        keep = mask.unsqueeze(-1).to(x.dtype)
+        q = (x * keep).sum(1) / keep.sum(1).clamp(min=1.0)
+        return q, roles
+
+
+class EmbeddedSWM(PreTrainedModel):
+    config_class = EmbeddedSWMConfig
+    base_model_prefix = "swm"
+    main_input_name = "pixel_values"
+
+    def __init__(self, config: EmbeddedSWMConfig):
+        super().__init__(config)
+        d, c = config.d_model, config.conv_channels
+        self.image_encoder = ConvEncoder(c)
+        self.key = nn.Conv2d(c, d, 1)
+        self.value = nn.Conv2d(c, d, 1)
+        self.question_encoder = QuestionEncoder(config)
+        self.role_query = nn.Linear(d, d)
+        self.robot_query = nn.Parameter(torch.randn(d) * 0.5)
+        self.object_in = nn.Linear(d + 2, d)
+        self.action_projector = nn.Linear(config.action_dim, d)  # one token per action (the paper's P)
+        self.step_embed = nn.Embedding(config.max_actions + 1, d)
+        self.kind_embed = nn.Embedding(config.n_roles + 2, d)  # roles..., robot, action
+        self.dynamics = nn.TransformerEncoder(_encoder_layer(d, config.n_heads), config.dynamics_layers,
+                                              enable_nested_tensor=False)
+        self.delta = nn.Linear(d, 2)
+        n_obj = config.n_roles + 1
+        # q, object features, positions now / after / moved, the A-B offsets, offsets to the robot
+        head_in = d + n_obj * d + 6 * n_obj + (4 if n_obj > 2 else 0) + 4 * (n_obj - 1)
+        self.head_in = nn.Linear(head_in, config.head_hidden)
+        self.film = nn.Linear(d, 2 * config.head_hidden)
+        # Bag-of-words gates: every word scales the head's units on its own, so two questions that
+        # differ by one word ("left" / "right") get clearly different gates from the first step and
+        # their gradients do not cancel.
+        self.word_gate = nn.Embedding(config.vocab_size, 2 * config.head_hidden, padding_idx=config.pad_token_id)
+        nn.init.normal_(self.word_gate.weight, std=0.3)
+        with torch.no_grad():
+            self.word_gate.weight[config.pad_token_id].zero_()
+        self.head = nn.Sequential(nn.ReLU(), nn.Linear(config.head_hidden, config.head_hidden), nn.ReLU(),
+                                  nn.Linear(config.head_hidden, config.n_answers))
+        self.post_init()
+
+    # -- the image part, computed once per image ------------------------------------------------
+    def encode_image(self, pixel_values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, 3, H, W) in [0, 1] -> keys and values (B, d, h, w)."""
+        f = self.image_encoder(pixel_values)
+        return self.key(f), self.value(f)
+
+    @staticmethod
+    def _attend(keys: torch.Tensor, values: torch.Tensor, queries: torch.Tensor,
+                image_index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each query attends over its image's feature map.
+
+        keys/values (B, d, h, w); queries (Q, R, d); image_index (Q,). Queries are grouped per
+        image so that attention is one matrix product per image, instead of gathering a copy of
+        the feature map for every query (10x slower on a CPU).
+        """
+        b, d, h, w = keys.shape
+        qn, r, _ = queries.shape
+        counts = torch.bincount(image_index, minlength=b)
+        offsets = torch.cumsum(counts, 0) - counts
+        order = torch.argsort(image_index, stable=True)
+        img = image_index[order]
+        slot = torch.arange(qn, device=keys.device) - offsets[img]
+        grouped = queries.new_zeros(b, int(counts.max()) if qn else 0, r, d)
+        grouped[img, slot] = queries[order]
+        grouped = grouped.flatten(1, 2)  # (B, K*R, d)
+        weights = (torch.einsum("bkd,bdn->bkn", grouped, keys.flatten(2)) / math.sqrt(d)).softmax(-1)
+        pooled = torch.einsum("bkn,bdn->bkd", weights, values.flatten(2))
+        ys = torch.linspace(-1, 1, h, device=keys.device, dtype=keys.dtype).view(h, 1).expand(h, w).reshape(-1)
+        xs = torch.linspace(-1, 1, w, device=keys.device, dtype=keys.dtype).view(1, w).expand(h, w).reshape(-1)
+        coords = torch.stack([weights @ ys, weights @ xs], -1)  # (B, K*R, 2)
+        pooled = pooled.view(b, -1, r, d)[img, slot]
+        coords = coords.view(b, -1, r, 2)[img, slot]
+        inverse = torch.empty_like(order)
+        inverse[order] = torch.arange(qn, device=keys.device)
+        return pooled[inverse], coords[inverse]
+
+    def forward(self, image_features: tuple[torch.Tensor, torch.Tensor], image_index: torch.Tensor,
+                input_ids: torch.Tensor, attention_mask: torch.Tensor, actions: torch.Tensor,
+                action_mask: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Answer logits for Q (image, actions, question) triples.
+
+        ``image_features`` from :meth:`encode_image` for B images; ``image_index`` (Q,) picks each
+        triple's image; ``actions`` (Q, T, act_dim) normalised to [-1, 1] with ``action_mask``
+        (Q, T) True where an action exists (T may be 0: zero-horizon questions).
+        """
+        keys, values = image_features
+        q, roles = self.question_encoder(input_ids, attention_mask.bool())
+        queries = torch.cat([self.role_query(roles), self.robot_query.expand(q.shape[0], 1, -1)], 1)
+        pooled, now = self._attend(keys, values, queries, image_index)  # (Q, n_obj, d), (Q, n_obj, 2)
+        n_obj = queries.shape[1]
+        obj = self.object_in(torch.cat([pooled, now], -1)) + self.kind_embed.weight[:n_obj]
+        qn, t = actions.shape[:2]
+        steps = torch.arange(1, t + 1, device=actions.device).clamp(max=self.config.max_actions)
+        act = self.action_projector(actions) + self.step_embed(steps) + self.kind_embed.weight[n_obj]
+        pad = torch.cat([torch.zeros(qn, n_obj, dtype=torch.bool, device=actions.device), ~action_mask.bool()], 1)
+        out = self.dynamics(torch.cat([obj, act], 1), src_key_padding_mask=pad)[:, :n_obj]
+        future = now + self.delta(out)
+        rel_now = now[:, :-1] - now[:, -1:]  # every named object relative to the robot
+        rel_future = future[:, :-1] - future[:, -1:]
+        x = torch.cat([q, out.flatten(1), now.flatten(1), future.flatten(1), (future - now).flatten(1),
+                       (now[:, :1] - now[:, 1:2]).flatten(1) if n_obj > 2 else now.new_zeros(qn, 0),
+                       (future[:, :1] - future[:, 1:2]).flatten(1) if n_obj > 2 else now.new_zeros(qn, 0),
+                       rel_now.flatten(1), rel_future.flatten(1)], -1)
+        gates = (self.word_gate(input_ids) * attention_mask.unsqueeze(-1).to(q.dtype)).sum(1)
+        gamma, beta = (self.film(q) + gates).chunk(2, -1)
+        h = self.head_in(x) * gamma + beta
+        return {"logits": self.head(h), "object_now": now, "object_future": future,
+                "object_features": pooled, "object_future_features": out}
+
+    def _init_weights(self, module: nn.Module) -> None:
+        # Keep PyTorch's default initialisation (random FiLM weights matter: a zero-initialised
+        # FiLM layer gets no gradient through cancelling opposite questions).
+        return

@@ -1,0 +1,64 @@
+"""A small word-level tokenizer for the embedded world model, built locally from question text.
+
+No download: the vocabulary is every word of the paraphrase templates, of the SAQA questions a
+model is trained on and of the object names of every world, plus the answer words.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Iterable
+from pathlib import Path
+
+from tokenizers import Tokenizer, models, normalizers, pre_tokenizers
+from transformers import PreTrainedTokenizerFast
+
+from swmctl.errors import SwmctlError
+
+PAD, UNK, BOS, EOS, SEP = "[PAD]", "[UNK]", "[BOS]", "[EOS]", "[SEP]"
+SPECIALS = [PAD, UNK, BOS, EOS, SEP]
+ANSWERS = ["yes", "no"]
+# Object and direction words of both worlds, so a tokenizer trained on one block set still has ids
+# for the other's (e.g. "purple" in LangTable's out-of-distribution set).
+WORLD_WORDS = ("red blue green yellow purple moon cube pentagon star robotic robot peg gripper "
+               "left right up down above below top bottom centre center upper lower").split()
+_SLOT = re.compile(r"\{[^}]*\}")
+_WORD = re.compile(r"\w+|[^\w\s]")
+
+
+def words_of(text: str) -> list[str]:
+    """The words the tokenizer sees (lower-cased; slots such as ``{a}`` removed)."""
+    return _WORD.findall(_SLOT.sub(" ", text.lower()))
+
+
+def build_tokenizer(texts: Iterable[str]) -> PreTrainedTokenizerFast:
+    """A word-level tokenizer whose vocabulary covers ``texts`` (templates and questions)."""
+    vocab_words: set[str] = set(WORLD_WORDS) | set(ANSWERS)
+    for t in texts:
+        vocab_words.update(words_of(t))
+    vocab = {tok: i for i, tok in enumerate(SPECIALS)}
+    for w in sorted(vocab_words):
+        vocab.setdefault(w, len(vocab))
+    core = Tokenizer(models.WordLevel(vocab=vocab, unk_token=UNK))
+    core.normalizer = normalizers.Lowercase()
+    core.pre_tokenizer = pre_tokenizers.Whitespace()
+    tok = PreTrainedTokenizerFast(tokenizer_object=core, pad_token=PAD, unk_token=UNK, bos_token=BOS,
+                                  eos_token=EOS, sep_token=SEP)
+    tok.padding_side = "right"
+    return tok
+
+
+def load_tokenizer(path: str | os.PathLike) -> PreTrainedTokenizerFast:
+    p = Path(path)
+    if not (p / "tokenizer.json").is_file():
+        raise SwmctlError(f"no tokenizer in {p} (tokenizer.json missing)")
+    return PreTrainedTokenizerFast.from_pretrained(str(p), local_files_only=True)
+
+
+def answer_ids(tok: PreTrainedTokenizerFast) -> tuple[int, int]:
+    """Token ids of "no" and "yes" (looked up, never hard-coded)."""
+    ids = tok.convert_tokens_to_ids(["no", "yes"])
+    if tok.unk_token_id in ids:
+        raise SwmctlError("the tokenizer has no 'yes'/'no' tokens")
+    return int(ids[0]), int(ids[1])
