@@ -173,3 +173,21 @@ def test_play_policy_moves_blocks_for_the_whole_episode(tmp_path):
     assert ep.num_steps == 60  # play does not stop early
     moved = np.linalg.norm(ep.states["block_xy"][-1] - ep.states["block_xy"][0], axis=1)
     assert (moved > 0.04).sum() >= 1
+
+
+def test_image_positions_land_on_each_blocks_colour(env):
+    from swmctl.envs.langtable.blocks import COLORS, color_of
+    from swmctl.envs.langtable.world import WORLD
+
+    obs, info = env.reset(seed=5)
+    pos = WORLD.image_positions({k: v[None] for k, v in env.state().items()}, {"block_names": info["block_names"]})[0]
+    assert pos.shape == (9, 2) and np.all(np.abs(pos) <= 1)
+    palette = np.array(list(COLORS.values()))
+    hits = 0
+    for (r, c), name in zip(pos[:8], info["block_names"]):
+        row, col = int((r + 1) / 2 * 180), int((c + 1) / 2 * 320)
+        px = obs[row - 1:row + 2, col - 1:col + 2].reshape(-1, 3).mean(0) / 255
+        nearest = list(COLORS)[int(np.argmin(np.linalg.norm(palette / palette.sum(1, keepdims=True) - px / px.sum(), axis=1)))]
+        hits += nearest == color_of(name)
+    assert hits >= 7, hits
+    assert WORLD.object_names({"block_names": ["red_moon"]}) == ["red moon"]

@@ -111,3 +111,15 @@ def test_two_opposite_questions_about_one_image_learn_from_scratch():
         out, y = run(test_imgs, test_pos)
     acc = (out["logits"].argmax(-1) == y).float().mean().item()
     assert acc > 0.85, acc
+
+
+def test_object_mentions_in_order_with_the_robot():
+    from swmctl.model.mentions import ROBOT, object_mentions
+
+    names = ["red moon", "red pentagon", "blue moon", "blue cube"]
+    assert object_mentions("Is the red moon touching the blue cube?", names) == [0, 3]
+    assert object_mentions("Is the blue cube touching the red moon?", names) == [3, 0]
+    assert object_mentions("Is the robotic peg left of the blue moon?", names) == [ROBOT, 2]
+    assert object_mentions("Is the blue cube in the robot's grip?", names) == [3, ROBOT]
+    assert object_mentions("Does the robot have the red pentagon in its gripper?", names) == [ROBOT, 1]
+    assert object_mentions("Is the red moonlight on?", names) == []

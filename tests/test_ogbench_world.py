@@ -92,14 +92,8 @@ def test_replay_matches_stored_frames_and_labels(stack_ep) -> None:
 CUBE_RGB = np.array([[0.96, 0.26, 0.33], [0.35, 0.55, 0.91], [0.76, 0.96, 0.04], [0.06, 0.74, 0.21]])
 
 
-def _project(model, data, cam: str, p: np.ndarray, size: int) -> tuple[int, int]:  # noqa: ANN001
-    c = model.camera(cam).id
-    rel = data.cam_xmat[c].reshape(3, 3).T @ (p - data.cam_xpos[c])
-    f = 0.5 * size / np.tan(np.deg2rad(model.cam_fovy[c]) / 2)
-    return int(round(size / 2 - f * rel[1] / -rel[2])), int(round(size / 2 + f * rel[0] / -rel[2]))
-
-
 def test_cube_labels_land_on_cube_coloured_pixels(stack_ep) -> None:
+    from swmctl.envs.ogbench_cube.camera import image_positions, project
     from swmctl.envs.ogbench_cube.render import get_renderer
 
     ep, _ = stack_ep
@@ -109,12 +103,17 @@ def test_cube_labels_land_on_cube_coloured_pixels(stack_ep) -> None:
         r.render(ep.states["qpos"][t], ep.states["qvel"][t])  # loads the state into r.data
         for i in range(4):
             top = ep.states["cube_pos"][t, i].astype(np.float64) + (0, 0, 0.02)  # the visible top face
-            v, u = _project(r.model, r.data, "front_pixels", top, 224)
+            v, u = np.round(project(r.model, r.data, top, 224)).astype(int)
             px = ep.rgb[t, v - 1: v + 2, u - 1: u + 2].reshape(-1, 3).mean(0) / 255.0
             chroma = px / max(px.sum(), 1e-6)
             ref = CUBE_RGB / CUBE_RGB.sum(1, keepdims=True)
             hits += int(np.argmin(np.linalg.norm(ref - chroma, axis=1)) == i and px.max() > 0.3)
     assert hits >= 7, f"only {hits}/8 cube labels project onto pixels of their colour"
+    # the fixed-camera shortcut used for training targets agrees with the per-frame projection
+    norm = image_positions(ep.states)
+    r.render(ep.states["qpos"][-1], ep.states["qvel"][-1])
+    top = ep.states["cube_pos"][-1].astype(np.float64) + (0, 0, 0.02)
+    assert np.allclose((norm[-1, :4] + 1) / 2 * 224, project(r.model, r.data, top, 224), atol=1e-3)
 
 
 def test_ood_changes_background_not_state() -> None:

@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
+import numpy as np
+
 from swmctl.data.episode import Episode
 
 
@@ -54,3 +56,12 @@ class World(Protocol):
 
     def env_meta(self, cfg: CollectConfig) -> dict[str, Any]:
         """Environment description stored with every shard (robomimic's ``env_args``)."""
+
+    def object_names(self, attrs: dict[str, Any]) -> list[str]:
+        """Display names ("red moon", "blue cube") of an episode's objects, in state order."""
+
+    def image_positions(self, states: dict[str, np.ndarray], attrs: dict[str, Any]) -> np.ndarray:
+        """Normalised (row, col) in [-1, 1] of every object, then the robot: (T+1, n_objects + 1, 2).
+
+        Training-time targets from privileged state (the world model never sees them at inference).
+        """

@@ -11,6 +11,7 @@ import numpy as np
 from swmctl.data.episode import Episode
 from swmctl.envs.base import CollectConfig, EpisodeTimings
 from swmctl.envs.langtable import scene as S
+from swmctl.envs.langtable.blocks import BLOCK_HEIGHT, display_name
 from swmctl.envs.langtable.env import EPISODE_STEPS, LangTableEnv
 from swmctl.envs.langtable.oracles import RANDOM_LIMIT, NoisyPolicy, PlayPolicy, Policy, RandomPolicy, TaskOracle
 from swmctl.envs.langtable.tasks import block_set_for, parse_task
@@ -63,6 +64,18 @@ class LangTableWorld:
         return {"env_name": "langtable", "type": "swmctl", "env_kwargs": {
             "task": cfg.task, "ood": cfg.ood, "max_steps": cfg.max_steps, "control_hz": 10,
             "image_size": [S.IMAGE_H, S.IMAGE_W], "action_limit": 0.03}}
+
+    def object_names(self, attrs: dict[str, Any]) -> list[str]:
+        return [display_name(b) for b in attrs["block_names"]]
+
+    def image_positions(self, states: dict[str, np.ndarray], attrs: dict[str, Any]) -> np.ndarray:
+        blocks, peg = np.asarray(states["block_xy"]), np.asarray(states["peg_xy"])
+        t = len(peg)
+        xyz = np.concatenate([
+            np.concatenate([blocks, np.full((t, blocks.shape[1], 1), BLOCK_HEIGHT / 2)], -1),
+            np.concatenate([peg, np.full((t, 1), S.PEG_Z)], -1)[:, None]], 1)
+        px = S.world_to_pixel(xyz)  # (col, row) in pixels
+        return np.stack([px[..., 1] / S.IMAGE_H * 2 - 1, px[..., 0] / S.IMAGE_W * 2 - 1], -1).astype(np.float32)
 
     def _env(self, cfg: CollectConfig) -> LangTableEnv:
         key = (cfg.task, cfg.ood, cfg.max_steps, cfg.policy == "play")

@@ -142,6 +142,14 @@ class OGBenchCubeWorld:
         timings.total = time.perf_counter() - t_start
         return ep, timings
 
+    def object_names(self, attrs: dict[str, Any]) -> list[str]:
+        return [f"{c} cube" for c in attrs["cube_names"]]
+
+    def image_positions(self, states: dict[str, np.ndarray], attrs: dict[str, Any]) -> np.ndarray:
+        from swmctl.envs.ogbench_cube.camera import image_positions
+
+        return image_positions(states)
+
     def env_meta(self, cfg: CollectConfig) -> dict[str, Any]:
         from swmctl.envs.ogbench_cube.gl import import_mujoco
 
