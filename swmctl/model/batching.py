@@ -1,0 +1,169 @@
+"""Training batches for the world model: a few start frames, many questions about each.
+
+The image encoder does not depend on the question, so a batch holds ``images`` start frames and
+``questions_per_image`` SAQA rows about each: the frame is encoded once for all of them. Rows are
+drawn with the dataset's balancing weights (every family x answer cell equally likely).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from swmctl.data.saqa import SaqaDataset
+from swmctl.envs import get_world
+from swmctl.model.actions import ActionStats
+from swmctl.model.mentions import ROBOT, object_mentions
+from swmctl.errors import SwmctlError
+
+
+def downsample(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Area-average uint8 frames (..., H, W, 3) by an integer factor to ``size`` = (h, w)."""
+    h, w = frames.shape[-3:-1]
+    fh, fw = h // size[0], w // size[1]
+    if fh * size[0] != h or fw * size[1] != w:
+        raise SwmctlError(f"image {h}x{w} is not an integer multiple of the model's {size[0]}x{size[1]}")
+    if fh == fw == 1:
+        return frames
+    x = frames.reshape(*frames.shape[:-3], size[0], fh, size[1], fw, 3).astype(np.uint16)
+    return ((x.sum((-4, -2)) + fh * fw // 2) // (fh * fw)).astype(np.uint8)
+
+
+@dataclass
+class Batch:
+    pixel_values: torch.Tensor  # (B, 3, h, w) float in [0, 1]
+    image_index: torch.Tensor  # (Q,) which image each question is about
+    input_ids: torch.Tensor  # (Q, L)
+    attention_mask: torch.Tensor  # (Q, L) bool
+    actions: torch.Tensor  # (Q, T, A) normalised, zero-padded
+    action_mask: torch.Tensor  # (Q, T) bool
+    labels: torch.Tensor  # (Q,) 1 = yes
+    families: list[str]
+    horizons: torch.Tensor  # (Q,)
+    # Training-time targets: image positions of the objects each question names (role order),
+    # then of the robot, before and after the actions; ``target_mask`` marks the known ones.
+    target_now: torch.Tensor  # (Q, R + 1, 2)
+    target_future: torch.Tensor  # (Q, R + 1, 2)
+    target_mask: torch.Tensor  # (Q, R + 1) bool
+
+
+class EpisodeCache:
+    """Downsampled frames, actions and object image positions of recently used episodes."""
+
+    def __init__(self, ds: SaqaDataset, image_size: tuple[int, int], capacity: int = 4096):
+        self.ds, self.image_size, self.capacity = ds, tuple(image_size), capacity
+        self._cache: OrderedDict[tuple[int, int], dict] = OrderedDict()
+
+    def get(self, collection: int, seed: int) -> dict:
+        key = (collection, seed)
+        ep = self._cache.get(key)
+        if ep is not None:
+            self._cache.move_to_end(key)
+            return ep
+        store = self.ds.store(collection)
+        episode = store.load(seed)
+        world = get_world(episode.attrs["env"])
+        ep = {"rgb": downsample(episode.rgb, self.image_size), "actions": episode.actions,
+              "positions": world.image_positions(episode.states, episode.attrs),
+              "names": world.object_names(episode.attrs)}
+        self._cache[key] = ep
+        if len(self._cache) > self.capacity:
+            self._cache.popitem(last=False)
+        return ep
+
+
+class GroupedBatcher:
+    """Draws :class:`Batch` es of ``images`` start frames x ``questions_per_image`` rows."""
+
+    def __init__(self, ds: SaqaDataset, tokenizer, action_stats: ActionStats, image_size: tuple[int, int],
+                 max_actions: int, n_roles: int = 2, images: int = 16, questions_per_image: int = 16,
+                 balance: bool = True, seed: int = 0, max_question_len: int = 32):
+        if len(ds) == 0:
+            raise SwmctlError(f"the {ds.split} split of {ds.root} has no rows")
+        self.ds, self.tok, self.stats = ds, tokenizer, action_stats
+        self.max_actions, self.n_roles = max_actions, n_roles
+        self.images, self.k, self.max_len = images, questions_per_image, max_question_len
+        self.rng = np.random.default_rng(seed)
+        self.cache = EpisodeCache(ds, image_size)
+        cols = ds._cols
+        key = (cols["collection"].astype(np.int64) << 40) | (cols["seed"].astype(np.int64) << 16) | cols["start"].astype(np.int64)
+        order = np.argsort(key, kind="stable")
+        _, starts = np.unique(key[order], return_index=True)
+        self.order, self.group_start = order, starts
+        self.group_end = np.append(starts[1:], len(order))
+        w = ds.sampling_weights() if balance else np.ones(len(ds))
+        self.row_weight = w[order]
+        gw = np.add.reduceat(self.row_weight, starts)
+        self.group_p = gw / gw.sum()
+        self._mentions: dict[tuple[str, tuple[str, ...]], list[int]] = {}
+        self._questions = ds.table["question"]
+
+    def _rows(self) -> list[np.ndarray]:
+        groups = self.rng.choice(len(self.group_start), size=self.images, p=self.group_p)
+        out = []
+        for g in groups:
+            a, b = self.group_start[g], self.group_end[g]
+            w = self.row_weight[a:b]
+            out.append(self.order[a + self.rng.choice(b - a, size=self.k, p=w / w.sum())])
+        return out
+
+    def _mention(self, question: str, names: list[str]) -> list[int]:
+        key = (question, tuple(names))
+        m = self._mentions.get(key)
+        if m is None:
+            m = self._mentions[key] = object_mentions(question, names)[: self.n_roles]
+        return m
+
+    def next(self) -> Batch:
+        """A batch drawn with the balancing weights."""
+        return self.make_batch(self._rows())
+
+    def make_batch(self, groups: list[np.ndarray]) -> Batch:
+        """The batch of the given row indices, one array per start frame (all rows of an array
+        must share their collection, seed and start)."""
+        cols = self.ds._cols
+        imgs, idx, questions, acts, labels, fams, hs, tn, tf, tm = [], [], [], [], [], [], [], [], [], []
+        for b, rows in enumerate(groups):
+            r0 = rows[0]
+            ep = self.cache.get(int(cols["collection"][r0]), int(cols["seed"][r0]))
+            start = int(cols["start"][r0])
+            imgs.append(ep["rgb"][start])
+            pos = ep["positions"]
+            for r in rows:
+                h = int(cols["horizon"][r])
+                q = str(self._questions[int(r)].as_py())
+                idx.append(b)
+                questions.append(q)
+                acts.append(ep["actions"][start:start + h])
+                labels.append(bool(self.ds.answers[r]))
+                fams.append(self.ds._fam_names[self.ds._fam_codes[r]])
+                hs.append(h)
+                objs = self._mention(q, ep["names"])
+                now = np.zeros((self.n_roles + 1, 2), np.float32)
+                fut = np.zeros_like(now)
+                mask = np.zeros(self.n_roles + 1, bool)
+                for k, o in enumerate(objs):
+                    j = pos.shape[1] - 1 if o == ROBOT else o
+                    now[k], fut[k], mask[k] = pos[start, j], pos[start + h, j], True
+                now[-1], fut[-1], mask[-1] = pos[start, -1], pos[start + h, -1], True
+                tn.append(now)
+                tf.append(fut)
+                tm.append(mask)
+        enc = self.tok(questions, padding=True, truncation=True, max_length=self.max_len, return_tensors="pt")
+        t = min(max(len(a) for a in acts), self.max_actions)
+        adim = self.stats.dim
+        act = np.zeros((len(acts), t, adim), np.float32)
+        amask = np.zeros((len(acts), t), bool)
+        for i, a in enumerate(acts):
+            n = min(len(a), t)
+            act[i, :n], amask[i, :n] = a[:n], True
+        actions = self.stats.normalize(torch.from_numpy(act)) * torch.from_numpy(amask)[..., None]
+        return Batch(
+            pixel_values=torch.from_numpy(np.stack(imgs)).permute(0, 3, 1, 2).float() / 255.0,
+            image_index=torch.tensor(idx), input_ids=enc["input_ids"], attention_mask=enc["attention_mask"].bool(),
+            actions=actions, action_mask=torch.from_numpy(amask), labels=torch.tensor(labels, dtype=torch.long),
+            families=fams, horizons=torch.tensor(hs), target_now=torch.from_numpy(np.stack(tn)),
+            target_future=torch.from_numpy(np.stack(tf)), target_mask=torch.from_numpy(np.stack(tm)))
