@@ -1,0 +1,187 @@
+"""``SemanticWorldModel``: image + actions + question -> p(answer), with everything it needs.
+
+One object bundles the network, its tokenizer and the action statistics, and offers what the
+trainer and the planners call: the training loss, p(yes) for a few questions, batched scoring of
+many action sequences against one image (the image is encoded once), and gradients w.r.t. the
+actions. p(yes) is the softmax over the answer vocabulary {no, yes} (the classifier's two
+classes), i.e. normalised over the two answers.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from swmctl.errors import SwmctlError
+from swmctl.model.actions import ActionStats
+from swmctl.model.batching import Batch, downsample
+from swmctl.model.embedded import EmbeddedSWM, EmbeddedSWMConfig
+from swmctl.model.tokenizer import build_tokenizer, load_tokenizer
+
+CARD = "README.md"
+META = "swm.json"
+
+
+class SemanticWorldModel:
+    def __init__(self, network: EmbeddedSWM, tokenizer: Any, action_stats: ActionStats, world: str,
+                 source_image_size: tuple[int, int]):
+        if network.config.action_dim != action_stats.dim:
+            raise SwmctlError(f"action statistics have {action_stats.dim} dims, the model {network.config.action_dim}")
+        self.network, self.tokenizer, self.action_stats = network, tokenizer, action_stats
+        self.world = world
+        self.source_image_size = tuple(source_image_size)  # the camera image the model expects
+
+    # -- construction and persistence ---------------------------------------------------------
+    @classmethod
+    def build(cls, questions: Sequence[str], action_stats: ActionStats, world: str,
+              source_image_size: tuple[int, int], **config: Any) -> "SemanticWorldModel":
+        tok = build_tokenizer(questions)
+        cfg = EmbeddedSWMConfig(vocab_size=len(tok), action_dim=action_stats.dim, pad_token_id=tok.pad_token_id,
+                                **config)
+        return cls(EmbeddedSWM(cfg), tok, action_stats, world, source_image_size)
+
+    def save(self, path: str | os.PathLike, card: dict[str, Any] | None = None) -> None:
+        """Write config.json, model.safetensors, the tokenizer, action_stats.json and a model card,
+        atomically (a temp folder renamed into place)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+        try:
+            self.network.save_pretrained(tmp, safe_serialization=True)
+            self.tokenizer.save_pretrained(tmp)
+            self.action_stats.save(tmp)
+            meta = {"world": self.world, "source_image_size": list(self.source_image_size)}
+            (tmp / META).write_text(json.dumps(meta, indent=2) + "\n")
+            (tmp / CARD).write_text(model_card(self, card or {}))
+            old = None
+            if path.exists():
+                old = path.with_name(f".{path.name}.old")
+                shutil.rmtree(old, ignore_errors=True)
+                os.replace(path, old)
+            os.replace(tmp, path)
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "SemanticWorldModel":
+        """Load a checkpoint folder written by :meth:`save` (weights from safetensors only)."""
+        path = Path(path)
+        if not (path / "config.json").is_file() or not (path / "model.safetensors").is_file():
+            raise SwmctlError(f"{path} is not a swmctl world-model checkpoint (config.json / model.safetensors missing)")
+        try:
+            meta = json.loads((path / META).read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise SwmctlError(f"cannot read {path / META}: {e}") from None
+        network = EmbeddedSWM.from_pretrained(str(path), local_files_only=True, use_safetensors=True)
+        network.eval()
+        return cls(network, load_tokenizer(path), ActionStats.load(path), meta["world"], tuple(meta["source_image_size"]))
+
+    # -- inputs ---------------------------------------------------------------------------------
+    @property
+    def config(self) -> EmbeddedSWMConfig:
+        return self.network.config
+
+    def preprocess(self, images: np.ndarray) -> torch.Tensor:
+        """uint8 (B, H, W, 3) camera frames -> (B, 3, h, w) floats in [0, 1] at the model's size."""
+        images = np.asarray(images)
+        if images.ndim == 3:
+            images = images[None]
+        if images.dtype != np.uint8 or images.ndim != 4 or images.shape[-1] != 3:
+            raise SwmctlError(f"images must be uint8 (H, W, 3), got {images.dtype} {images.shape[1:]}")
+        if tuple(images.shape[1:3]) != self.source_image_size:
+            raise SwmctlError(f"image is {images.shape[1]}x{images.shape[2]}, the model expects "
+                              f"{self.source_image_size[0]}x{self.source_image_size[1]} ({self.world} camera frames)")
+        small = downsample(images, tuple(self.config.image_size))
+        return torch.from_numpy(np.ascontiguousarray(small)).permute(0, 3, 1, 2).float() / 255.0
+
+    def tokenize(self, questions: Sequence[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        if not questions or any(not isinstance(q, str) or not q.strip() for q in questions):
+            raise SwmctlError("questions must be non-empty strings")
+        enc = self.tokenizer(list(questions), padding=True, truncation=True,
+                             max_length=self.config.max_question_len, return_tensors="pt")
+        return enc["input_ids"], enc["attention_mask"].bool()
+
+    def check_actions(self, actions: torch.Tensor) -> None:
+        if actions.ndim != 3 or actions.shape[-1] != self.action_stats.dim:
+            raise SwmctlError(f"actions must have shape (T, {self.action_stats.dim}), got {tuple(actions.shape[1:])}")
+        if actions.shape[1] > self.config.max_actions:
+            raise SwmctlError(f"at most {self.config.max_actions} actions, got {actions.shape[1]}")
+        if not torch.isfinite(actions).all():
+            raise SwmctlError("actions contain NaN or infinite values")
+
+    # -- the model ------------------------------------------------------------------------------
+    def loss(self, batch: Batch, aux_weight: float = 1.0) -> tuple[torch.Tensor, dict[str, float]]:
+        """Cross-entropy on the answer + ``aux_weight`` x the attention position loss."""
+        out = self.network(self.network.encode_image(batch.pixel_values), batch.image_index, batch.input_ids,
+                           batch.attention_mask, batch.actions, batch.action_mask)
+        ce = F.cross_entropy(out["logits"], batch.labels)
+        mask = batch.target_mask[..., None].to(out["object_now"].dtype)
+        denom = mask.sum().clamp(min=1.0) * 2
+        aux = (((out["object_now"] - batch.target_now) ** 2 + (out["object_future"] - batch.target_future) ** 2)
+               * mask).sum() / denom
+        acc = (out["logits"].argmax(-1) == batch.labels).float().mean()
+        return ce + aux_weight * aux, {"ce": ce.item(), "aux": aux.item(), "acc": acc.item()}
+
+    def score(self, image: np.ndarray, candidates: torch.Tensor, questions: Sequence[str],
+              prefix_lengths: Sequence[int] | None = None) -> torch.Tensor:
+        """p(yes) of every question after every prefix of every candidate: (N, P, Q).
+
+        ``candidates`` (N, T, A) are raw actions (gradients flow to them if they require grad);
+        ``prefix_lengths`` defaults to [T]. One image encoding and one batched forward pass.
+        """
+        cand = torch.as_tensor(candidates, dtype=torch.float32)
+        self.check_actions(cand)
+        n, t, _ = cand.shape
+        prefixes = list(prefix_lengths) if prefix_lengths is not None else [t]
+        if any(not 0 <= p <= t for p in prefixes):
+            raise SwmctlError(f"prefix lengths must be in [0, {t}], got {prefixes}")
+        feats = self.network.encode_image(self.preprocess(image))
+        ids, am = self.tokenize(questions)
+        nq, npre = len(questions), len(prefixes)
+        # rows ordered (candidate, prefix, question)
+        acts = self.action_stats.normalize(cand)
+        adim = self.action_stats.dim
+        acts = acts[:, None, None].expand(n, npre, nq, t, adim).reshape(n * npre * nq, t, adim)
+        steps = torch.arange(t)
+        plen = torch.as_tensor(prefixes)[None, :, None].expand(n, npre, nq).reshape(-1)
+        amask = steps[None] < plen[:, None]
+        acts = acts * amask[..., None]
+        length = ids.shape[1]
+        ids = ids[None, None].expand(n, npre, nq, length).reshape(n * npre * nq, length)
+        am = am[None, None].expand(n, npre, nq, length).reshape(n * npre * nq, length)
+        img_idx = torch.zeros(len(ids), dtype=torch.long)
+        logits = self.network(feats, img_idx, ids, am, acts, amask)["logits"]
+        return logits.softmax(-1)[:, 1].view(n, npre, nq)
+
+    @torch.no_grad()
+    def prob_yes(self, image: np.ndarray, actions: np.ndarray | None, questions: Sequence[str]) -> np.ndarray:
+        """p(yes) of each question about the state after ``actions`` (T, A); None or T=0 asks about now."""
+        a = np.zeros((0, self.action_stats.dim), np.float32) if actions is None else np.asarray(actions, np.float32)
+        if a.ndim != 2:
+            raise SwmctlError(f"actions must have shape (T, {self.action_stats.dim}), got {a.shape}")
+        self.network.eval()
+        return self.score(image, torch.from_numpy(a)[None], questions)[0, 0].numpy()
+
+
+def model_card(model: SemanticWorldModel, info: dict[str, Any]) -> str:
+    n = sum(p.numel() for p in model.network.parameters())
+    lines = [f"# swmctl world model ({model.world})", "",
+             f"- backbone: embedded ({n / 1e6:.2f} M parameters), input {model.config.image_size[0]}x"
+             f"{model.config.image_size[1]} from {model.source_image_size[0]}x{model.source_image_size[1]} frames",
+             f"- actions: {model.action_stats.dim}-D, normalised to [-1, 1] from low {list(model.action_stats.low)} "
+             f"high {list(model.action_stats.high)}, at most {model.config.max_actions}"]
+    for k, v in info.items():
+        lines.append(f"- {k}: {v}")
+    return "\n".join(lines) + "\n"
