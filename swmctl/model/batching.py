@@ -90,6 +90,7 @@ class GroupedBatcher:
         self.cache = EpisodeCache(ds, image_size)
         cols = ds._cols
         key = (cols["collection"].astype(np.int64) << 40) | (cols["seed"].astype(np.int64) << 16) | cols["start"].astype(np.int64)
+        self.key = key  # one value per start frame (collection, seed, start)
         order = np.argsort(key, kind="stable")
         _, starts = np.unique(key[order], return_index=True)
         self.order, self.group_start = order, starts

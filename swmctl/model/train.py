@@ -1,0 +1,214 @@
+"""Training the world model on a SAQA dataset, through Hugging Face accelerate.
+
+``accelerate launch -m swmctl train ...`` runs the same loop on several processes/GPUs: each
+process draws its own batches (seed + process index), gradients are averaged by accelerate, and
+only the main process evaluates and writes checkpoints. A run folder holds ``last/`` and
+``best/`` checkpoints, ``trainer_state.pt`` (optimizer, schedule, step, RNG; plain tensors loaded
+with ``weights_only=True``), ``config.yaml`` (the resolved config) and ``log.jsonl``; re-running
+the same command resumes from ``last/``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+import yaml
+
+from swmctl.data.saqa import SaqaDataset
+from swmctl.errors import SwmctlError
+from swmctl.model.actions import ActionStats
+from swmctl.model.batching import GroupedBatcher
+from swmctl.model.metrics import QAReport, evaluate
+from swmctl.model.swm import SemanticWorldModel
+from swmctl.utils.io import atomic_path, write_json_atomic
+
+# Per-world facts the model needs: the camera frame size and the action bounds.
+WORLD_IO = {
+    "langtable": {"source_image_size": (180, 320), "image_size": (90, 160), "low": -0.03, "high": 0.03, "dim": 2},
+    "ogbench": {"source_image_size": (224, 224), "image_size": (112, 112), "low": -1.0, "high": 1.0, "dim": 5},
+}
+
+
+@dataclass
+class TrainConfig:
+    max_steps: int = 100_000
+    max_minutes: float = 60.0  # wall-clock budget; whichever of steps / minutes comes first
+    lr: float = 1e-3
+    weight_decay: float = 0.01
+    warmup_steps: int = 200
+    images_per_batch: int = 16
+    questions_per_image: int = 16
+    aux_weight: float = 1.0  # attention position supervision (training-time aid)
+    grad_clip: float = 1.0
+    eval_every: int = 500
+    eval_rows: int = 4096
+    seed: int = 0
+    model: dict[str, Any] = field(default_factory=dict)  # EmbeddedSWMConfig overrides
+
+    @classmethod
+    def from_yaml(cls, path: str | os.PathLike | None, overrides: dict[str, Any] | None = None) -> "TrainConfig":
+        data: dict[str, Any] = {}
+        if path is not None:
+            p = Path(path)
+            try:
+                data = yaml.safe_load(p.read_text()) or {}
+            except OSError as e:
+                raise SwmctlError(f"cannot read config {p}: {e.strerror}") from None
+            except yaml.YAMLError as e:
+                raise SwmctlError(f"malformed YAML in {p}: {str(e).splitlines()[0]}") from None
+            if not isinstance(data, dict):
+                raise SwmctlError(f"config {p} must be a mapping of options")
+        data.update({k: v for k, v in (overrides or {}).items() if v is not None})
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise SwmctlError(f"unknown config option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        cfg = cls(**data)
+        cfg.check()
+        return cfg
+
+    def check(self) -> None:
+        for name in ("max_steps", "images_per_batch", "questions_per_image", "eval_every", "eval_rows"):
+            if int(getattr(self, name)) < 1:
+                raise SwmctlError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not (self.lr > 0 and math.isfinite(self.lr)):
+            raise SwmctlError(f"lr must be a positive number, got {self.lr}")
+        if self.max_minutes <= 0:
+            raise SwmctlError(f"max_minutes must be > 0, got {self.max_minutes}")
+
+
+def _lr_lambda(cfg: TrainConfig) -> Callable[[int], float]:
+    def f(step: int) -> float:  # linear warm-up, then cosine decay to 10%
+        if step < cfg.warmup_steps:
+            return (step + 1) / cfg.warmup_steps
+        t = min(1.0, (step - cfg.warmup_steps) / max(1, cfg.max_steps - cfg.warmup_steps))
+        return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * t))
+    return f
+
+
+def _world_of(ds: SaqaDataset) -> str:
+    worlds = {c["env"] for c in ds.meta["collections"]}
+    if len(worlds) != 1:
+        raise SwmctlError(f"{ds.root} mixes worlds {sorted(worlds)}; train one model per world")
+    return worlds.pop()
+
+
+def _all_questions(path: Path) -> list[str]:
+    ds = SaqaDataset(path, "all")
+    col = ds.table["question"].combine_chunks()
+    return [str(q) for q in (col.dictionary.to_pylist() if hasattr(col, "dictionary") else set(col.to_pylist()))]
+
+
+def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainConfig,
+          on_log: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Train (or resume) a world model; returns the final log record."""
+    from accelerate import Accelerator
+
+    saqa_dir, out = Path(saqa_dir), Path(out_dir)
+    acc = Accelerator(cpu=not torch.cuda.is_available())
+    train_ds = SaqaDataset(saqa_dir, "train")
+    test_ds = SaqaDataset(saqa_dir, "test")
+    world = _world_of(train_ds)
+    io = WORLD_IO[world]
+    stats = ActionStats.from_bounds(io["low"], io["high"], dim=io["dim"])
+    torch.manual_seed(cfg.seed)
+    state_path = out / "trainer_state.pt"
+    resume = (out / "last").is_dir() and state_path.is_file()
+    if resume:
+        model = SemanticWorldModel.load(out / "last")
+        model.network.train()
+    else:
+        model_cfg = {"image_size": io["image_size"], "max_actions": 32, **cfg.model}
+        model = SemanticWorldModel.build(_all_questions(saqa_dir), stats, world, io["source_image_size"], **model_cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    if acc.is_main_process:
+        with atomic_path(out / "config.yaml") as tmp:
+            tmp.write_text(yaml.safe_dump({"saqa": str(saqa_dir), **asdict(cfg)}, sort_keys=False))
+    opt = torch.optim.AdamW(model.network.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg))
+    step, best, elapsed0 = 0, -1.0, 0.0
+    if resume:
+        st = torch.load(state_path, weights_only=True)
+        opt.load_state_dict(st["optimizer"])
+        sched.load_state_dict(st["scheduler"])
+        step, best, elapsed0 = int(st["step"]), float(st["best"]), float(st["elapsed"])
+    network, opt = acc.prepare(model.network, opt)
+    batcher = GroupedBatcher(train_ds, model.tokenizer, stats, tuple(model.config.image_size), model.config.max_actions,
+                             n_roles=model.config.n_roles, images=cfg.images_per_batch,
+                             questions_per_image=cfg.questions_per_image,
+                             seed=cfg.seed * 1000 + acc.process_index + step)
+    t0 = time.perf_counter()
+    seen = 0
+    record: dict[str, Any] = {}
+    while step < cfg.max_steps and elapsed0 + (time.perf_counter() - t0) < cfg.max_minutes * 60:
+        batch = batcher.next()
+        with acc.autocast():
+            loss, m = model_loss(model, network, batch, cfg.aux_weight)
+        acc.backward(loss)
+        if cfg.grad_clip:
+            acc.clip_grad_norm_(network.parameters(), cfg.grad_clip)
+        opt.step()
+        sched.step()
+        opt.zero_grad()
+        step += 1
+        seen += len(batch.labels)
+        elapsed = elapsed0 + time.perf_counter() - t0
+        last = step >= cfg.max_steps or elapsed >= cfg.max_minutes * 60
+        record = {"step": step, "loss": loss.item(), **m, "samples_per_s": seen * acc.num_processes / (time.perf_counter() - t0),
+                  "lr": sched.get_last_lr()[0], "elapsed_s": elapsed}
+        if step % cfg.eval_every == 0 or last:
+            if acc.is_main_process:
+                model.network = acc.unwrap_model(network)
+                rep = evaluate(model, test_ds, max_rows=cfg.eval_rows, seed=cfg.seed)
+                model.network.train()
+                record["test"] = {"accuracy": rep.accuracy, "balanced_accuracy": rep.balanced_accuracy, "ece": rep.ece}
+                card = {"data": str(saqa_dir), "steps": step, "test accuracy": f"{rep.accuracy:.4f}",
+                        "test balanced accuracy": f"{rep.balanced_accuracy:.4f}"}
+                if rep.balanced_accuracy > best:
+                    best = rep.balanced_accuracy
+                    model.save(out / "best", card)
+                model.save(out / "last", card)
+                _save_state(state_path, opt, sched, step, best, elapsed)
+                with open(out / "log.jsonl", "a") as f:
+                    f.write(json.dumps(record) + "\n")
+            acc.wait_for_everyone()
+        if on_log is not None and acc.is_main_process:
+            on_log(record)
+    return record
+
+
+def model_loss(model: SemanticWorldModel, network: torch.nn.Module, batch, aux_weight: float):
+    """The loss through the (possibly accelerate-wrapped) network."""
+    saved = model.network
+    model.network = network
+    try:
+        return model.loss(batch, aux_weight)
+    finally:
+        model.network = saved
+
+
+def _save_state(path: Path, opt, sched, step: int, best: float, elapsed: float) -> None:
+    with atomic_path(path) as tmp:
+        torch.save({"optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "step": step, "best": best,
+                    "elapsed": elapsed}, tmp)
+
+
+def eval_only(model_dir: str | os.PathLike, saqa_dir: str | os.PathLike, max_rows: int = 20000) -> dict[str, QAReport]:
+    """Future-QA accuracy of a trained model on the test split and, where present, the OOD test split."""
+    model = SemanticWorldModel.load(model_dir)
+    out: dict[str, QAReport] = {}
+    for split in ("test", "ood"):
+        ds = SaqaDataset(saqa_dir, split)
+        if len(ds):
+            out[split] = evaluate(model, ds, max_rows=max_rows)
+    if not out:
+        raise SwmctlError(f"{saqa_dir} has no test rows")
+    return out

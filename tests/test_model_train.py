@@ -1,0 +1,60 @@
+"""Training loop: a tiny run lowers the loss, writes best/last checkpoints, resumes, validates config."""
+
+import json
+
+import pytest
+
+from swmctl.data.collect import collect
+from swmctl.data.saqa.generate import SaqaOptions, make_saqa
+from swmctl.data.saqa.splits import make_rule
+from swmctl.envs import CollectConfig
+from swmctl.errors import SwmctlError
+from swmctl.model.swm import SemanticWorldModel
+from swmctl.model.train import TrainConfig, eval_only, train
+
+TINY = {"d_model": 32, "conv_channels": 32, "head_hidden": 64, "question_layers": 1, "dynamics_layers": 1}
+
+
+@pytest.fixture(scope="module")
+def saqa(tmp_path_factory):
+    root = tmp_path_factory.mktemp("lt")
+    collect(CollectConfig(env="langtable", policy="play", max_steps=12), [0, 1, 2, 3], root / "play")
+    make_saqa([root / "play"], root / "saqa", SaqaOptions(horizons=3, max_horizon=8, seed=0), make_rule("3"))
+    return root / "saqa"
+
+
+def test_tiny_run_lowers_the_loss_and_resumes(saqa, tmp_path):
+    cfg = TrainConfig(max_steps=40, eval_every=20, eval_rows=256, images_per_batch=4, questions_per_image=16,
+                      lr=3e-3, warmup_steps=5, model=TINY)
+    logs = []
+    train(saqa, tmp_path / "run", cfg, on_log=logs.append)
+    assert len(logs) == 40
+    first, last = sum(r["loss"] for r in logs[:5]) / 5, sum(r["loss"] for r in logs[-5:]) / 5
+    assert last < first, (first, last)
+    for ck in ("best", "last"):
+        assert (tmp_path / "run" / ck / "model.safetensors").is_file()
+    lines = [json.loads(x) for x in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in lines] == [20, 40] and "balanced_accuracy" in lines[-1]["test"]
+    # resume: a longer budget continues from step 40, not from scratch
+    more = []
+    train(saqa, tmp_path / "run", TrainConfig(**{**cfg.__dict__, "max_steps": 50}), on_log=more.append)
+    assert more[0]["step"] == 41 and more[-1]["step"] == 50
+    reports = eval_only(tmp_path / "run" / "last", saqa, max_rows=200)
+    assert 0.0 <= reports["test"].accuracy <= 1.0 and reports["test"].n == 200
+    assert SemanticWorldModel.load(tmp_path / "run" / "best").world == "langtable"
+
+
+def test_config_errors(tmp_path):
+    p = tmp_path / "cfg.yaml"
+    p.write_text("lr: [1, 2\n")
+    with pytest.raises(SwmctlError, match="malformed YAML"):
+        TrainConfig.from_yaml(p)
+    p.write_text("learning_rate: 0.1\n")
+    with pytest.raises(SwmctlError, match="unknown config option"):
+        TrainConfig.from_yaml(p)
+    p.write_text("max_steps: 0\n")
+    with pytest.raises(SwmctlError, match="max_steps"):
+        TrainConfig.from_yaml(p)
+    with pytest.raises(SwmctlError, match="cannot read"):
+        TrainConfig.from_yaml(tmp_path / "missing.yaml")
+    assert TrainConfig.from_yaml(None, {"lr": 5e-4}).lr == 5e-4
