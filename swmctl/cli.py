@@ -113,30 +113,52 @@ def make_saqa(
 
 @app.command()
 def train(
-    saqa: Optional[Path] = typer.Option(None, help="SAQA dataset folder (world model)."),
+    saqa: Optional[Path] = typer.Option(None, help="SAQA dataset folder made by 'swmctl make-saqa' (world model)."),
     data: Optional[Path] = typer.Option(None, help="Collection folder (policies)."),
-    out: Optional[Path] = typer.Option(None, help="Run folder (checkpoints, logs)."),
+    out: Optional[Path] = typer.Option(None, help="Run folder: best/ and last/ checkpoints, trainer_state.pt, "
+                                       "log.jsonl. Re-running the same command resumes it."),
     kind: str = typer.Option("swm", help="swm (world model) | policy (diffusion base policy)."),
-    config: Optional[Path] = typer.Option(None, help="YAML config overriding the defaults."),
+    config: Optional[Path] = typer.Option(None, help="YAML config overriding the defaults (lr, batch sizes, "
+                                          "aux_weight, eval_every, model: {...})."),
+    max_minutes: Optional[float] = typer.Option(None, help="Wall-clock budget in minutes (default 60)."),
+    max_steps: Optional[int] = typer.Option(None, help="Step budget (default 100000)."),
+    seed: Optional[int] = typer.Option(None, help="Random seed (default 0)."),
     base_model: Optional[Path] = typer.Option(None, help="Local Hugging Face checkpoint (e.g. PaliGemma) to fine-tune."),
     lora: bool = typer.Option(False, "--lora", help="Fine-tune with LoRA adapters (peft)."),
-    eval_only: bool = typer.Option(False, "--eval-only", help="Only evaluate --model on --saqa."),
+    eval_only: bool = typer.Option(False, "--eval-only", help="Only evaluate --model on --saqa: accuracy per "
+                                   "family and horizon bucket, in and out of distribution, calibration (ECE)."),
     model: Optional[Path] = typer.Option(None, help="Trained run folder (with --eval-only)."),
+    json_out: bool = typer.Option(False, "--json", help="With --eval-only: print JSON."),
 ) -> None:
-    """Train the Semantic World Model (default) or a base policy."""
-    _not_yet("train")
+    """Train the Semantic World Model (default) or a base policy.
+
+    Multi-process / multi-GPU: accelerate launch -m swmctl train --saqa ... --out ...
+    """
+    from swmctl.model import commands
+
+    if kind not in ("swm", "policy"):
+        raise SwmctlError(f"--kind must be swm or policy, got {kind!r}")
+    if kind == "policy":
+        _not_yet("train --kind policy")
+    if eval_only:
+        commands.run_eval_only(model, saqa, json_out)
+        return
+    commands.run_train(saqa, out, config, base_model, lora, max_minutes, max_steps, seed)
 
 
 @app.command()
 def ask(
-    image: Optional[Path] = typer.Argument(None, help="Current camera image (PNG)."),
+    image: Optional[Path] = typer.Argument(None, help="Current camera image (PNG), e.g. a saved frame."),
     questions: Optional[list[str]] = typer.Argument(None, help="One or more yes/no questions about the future."),
-    actions: Optional[Path] = typer.Option(None, help="Action sequence (.npy, shape (T, action_dim))."),
-    model: Optional[Path] = typer.Option(None, help="Trained run folder."),
+    actions: Optional[Path] = typer.Option(None, help="Action sequence (.npy, shape (T, action_dim)); omit to ask "
+                                           "about the current image."),
+    model: Optional[Path] = typer.Option(None, help="Trained run folder (its best/ checkpoint) or a checkpoint."),
     json_out: bool = typer.Option(False, "--json", help="Print JSON for scripts."),
 ) -> None:
     """Ask the world model yes/no questions about the state after the actions."""
-    _not_yet("ask")
+    from swmctl.model.commands import run_ask
+
+    run_ask(image, questions, actions, model, json_out)
 
 
 @app.command()

@@ -21,11 +21,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from transformers.utils import logging as hf_logging
+
 from swmctl.errors import SwmctlError
 from swmctl.model.actions import ActionStats
 from swmctl.model.batching import Batch, downsample
 from swmctl.model.embedded import EmbeddedSWM, EmbeddedSWMConfig
 from swmctl.model.tokenizer import build_tokenizer, load_tokenizer
+
+hf_logging.disable_progress_bar()  # no "Loading weights" bars in CLI output
 
 CARD = "README.md"
 META = "swm.json"

@@ -1,0 +1,124 @@
+"""Bodies of ``swmctl train`` (world model) and ``swmctl ask``: validation, progress, printing."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from swmctl.errors import NotAvailableYet, SwmctlError
+
+
+def resolve_checkpoint(path: Path | None) -> Path:
+    """A run folder (its ``best/`` checkpoint) or a checkpoint folder itself."""
+    if path is None:
+        raise SwmctlError("--model RUN_DIR is required (a folder made by 'swmctl train')")
+    p = Path(path)
+    if not p.exists():
+        raise SwmctlError(f"no such model folder: {p}")
+    for cand in (p / "best", p / "last", p):
+        if (cand / "model.safetensors").is_file():
+            return cand
+    raise SwmctlError(f"{p} holds no world-model checkpoint (model.safetensors)")
+
+
+def run_train(saqa: Path | None, out: Path | None, config: Path | None, base_model: Path | None, lora: bool,
+              max_minutes: float | None, max_steps: int | None, seed: int | None) -> None:
+    from swmctl.model.train import TrainConfig, train
+
+    if base_model is not None or lora:
+        raise NotAvailableYet("fine-tuning a local Hugging Face checkpoint (--base-model/--lora) is not available yet")
+    if saqa is None or out is None:
+        raise SwmctlError("swmctl train needs --saqa SAQA_DIR and --out RUN_DIR")
+    cfg = TrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
+    from swmctl.data.saqa.dataset import read_meta
+
+    read_meta(saqa)  # a bad --saqa fails before the progress bar starts
+    console = Console(stderr=True)
+    progress = Progress(TextColumn("[bold]train"), BarColumn(), TextColumn("{task.fields[info]}"), TimeElapsedColumn(),
+                        TextColumn("ETA"), TimeRemainingColumn(), console=console)
+    budget = cfg.max_minutes * 60
+    with progress:
+        task = progress.add_task("train", total=budget, info="")
+
+        def on_log(r: dict[str, Any]) -> None:
+            info = f"step {r['step']} loss {r['loss']:.3f} acc {r['acc']:.3f} {r['samples_per_s']:.0f} samples/s"
+            if "test" in r:
+                info += f" | test {r['test']['accuracy']:.3f} (balanced {r['test']['balanced_accuracy']:.3f})"
+            frac = max(r["elapsed_s"] / budget, r["step"] / cfg.max_steps)
+            progress.update(task, completed=frac * budget, info=info)
+
+        last = train(saqa, out, cfg, on_log=on_log)
+    Console().print(f"trained to step {last.get('step')} in {last.get('elapsed_s', 0):.0f} s; "
+                    f"checkpoints in {out}/best and {out}/last")
+
+
+def run_eval_only(model: Path | None, saqa: Path | None, json_out: bool) -> None:
+    from swmctl.model.train import eval_only
+
+    if saqa is None:
+        raise SwmctlError("--eval-only needs --saqa SAQA_DIR")
+    reports = eval_only(resolve_checkpoint(model), saqa)
+    if json_out:
+        print(json.dumps({k: v.to_dict() for k, v in reports.items()}, indent=2))
+        return
+    console = Console()
+    for split, rep in reports.items():
+        t = Table(title=f"{split}: {rep.n} questions, accuracy {rep.accuracy:.3f}, balanced {rep.balanced_accuracy:.3f}, "
+                  f"ECE {rep.ece:.3f}, yes-rate {rep.yes_rate:.2f}", title_justify="left")
+        t.add_column("family")
+        t.add_column("accuracy", justify="right")
+        t.add_column("balanced", justify="right")
+        for f in rep.per_family:
+            t.add_row(f, f"{rep.per_family[f]:.3f}", f"{rep.per_family_balanced[f]:.3f}")
+        console.print(t)
+        console.print("per horizon: " + ", ".join(f"{k} {v:.3f}" for k, v in rep.per_bucket.items()))
+
+
+def load_image(path: Path) -> np.ndarray:
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB"), dtype=np.uint8)
+    except FileNotFoundError:
+        raise SwmctlError(f"no such image: {path}") from None
+    except (UnidentifiedImageError, OSError) as e:
+        raise SwmctlError(f"cannot read image {path}: {e}") from None
+
+
+def load_actions(path: Path | None) -> np.ndarray | None:
+    if path is None:
+        return None
+    try:
+        a = np.load(path, allow_pickle=False)  # never unpickle
+    except FileNotFoundError:
+        raise SwmctlError(f"no such actions file: {path}") from None
+    except (ValueError, OSError) as e:
+        raise SwmctlError(f"cannot read actions {path} (a .npy array of shape (T, action_dim)): {e}") from None
+    if a.dtype.kind not in "fiu":
+        raise SwmctlError(f"actions in {path} must be numbers, got dtype {a.dtype}")
+    return a.astype(np.float32)
+
+
+def run_ask(image: Path | None, questions: Sequence[str] | None, actions: Path | None, model: Path | None,
+            json_out: bool) -> None:
+    from swmctl.model.swm import SemanticWorldModel
+
+    if image is None or not questions:
+        raise SwmctlError("usage: swmctl ask IMAGE QUESTION [QUESTION ...] [--actions a.npy] --model RUN_DIR")
+    img = load_image(image)  # cheap checks before loading the model
+    acts = load_actions(actions)
+    m = SemanticWorldModel.load(resolve_checkpoint(model))
+    p = m.prob_yes(img, acts, list(questions))
+    rows = [{"question": q, "answer": "yes" if py >= 0.5 else "no", "p_yes": float(py)} for q, py in zip(questions, p)]
+    if json_out:
+        print(json.dumps({"image": str(image), "actions": 0 if acts is None else int(len(acts)), "answers": rows}))
+        return
+    for r in rows:
+        print(f"{r['answer']:3s}  p(yes)={r['p_yes']:.3f}  {r['question']}")
