@@ -58,3 +58,14 @@ def test_config_errors(tmp_path):
     with pytest.raises(SwmctlError, match="cannot read"):
         TrainConfig.from_yaml(tmp_path / "missing.yaml")
     assert TrainConfig.from_yaml(None, {"lr": 5e-4}).lr == 5e-4
+
+
+def test_learning_rate_warms_up_then_anneals_over_the_tighter_budget():
+    from swmctl.model.train import lr_factor
+
+    cfg = TrainConfig(max_steps=1000, max_minutes=10, warmup_steps=10)
+    assert lr_factor(cfg, 0, 0) == pytest.approx(0.1) and lr_factor(cfg, 9, 0) == pytest.approx(1.0)
+    assert lr_factor(cfg, 10, 0) == pytest.approx(1.0, abs=1e-3)
+    assert lr_factor(cfg, 500, 0) == pytest.approx(0.55)  # halfway through the steps
+    assert lr_factor(cfg, 20, 300) == pytest.approx(0.55)  # halfway through the time
+    assert lr_factor(cfg, 20, 10_000) == pytest.approx(0.1)

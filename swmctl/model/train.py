@@ -3,7 +3,7 @@
 ``accelerate launch -m swmctl train ...`` runs the same loop on several processes/GPUs: each
 process draws its own batches (seed + process index), gradients are averaged by accelerate, and
 only the main process evaluates and writes checkpoints. A run folder holds ``last/`` and
-``best/`` checkpoints, ``trainer_state.pt`` (optimizer, schedule, step, RNG; plain tensors loaded
+``best/`` checkpoints, ``trainer_state.pt`` (optimizer, step, elapsed time; plain tensors loaded
 with ``weights_only=True``), ``config.yaml`` (the resolved config) and ``log.jsonl``; re-running
 the same command resumes from ``last/``.
 """
@@ -85,13 +85,13 @@ class TrainConfig:
             raise SwmctlError(f"max_minutes must be > 0, got {self.max_minutes}")
 
 
-def _lr_lambda(cfg: TrainConfig) -> Callable[[int], float]:
-    def f(step: int) -> float:  # linear warm-up, then cosine decay to 10%
-        if step < cfg.warmup_steps:
-            return (step + 1) / cfg.warmup_steps
-        t = min(1.0, (step - cfg.warmup_steps) / max(1, cfg.max_steps - cfg.warmup_steps))
-        return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * t))
-    return f
+def lr_factor(cfg: TrainConfig, step: int, elapsed_s: float) -> float:
+    """Linear warm-up, then cosine decay to 10% over the budget: whichever of the step and the
+    wall-clock budgets is closer to running out sets the progress, so a time-limited run anneals."""
+    if step < cfg.warmup_steps:
+        return (step + 1) / cfg.warmup_steps
+    t = min(1.0, max(step / cfg.max_steps, elapsed_s / (cfg.max_minutes * 60)))
+    return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * t))
 
 
 def _world_of(ds: SaqaDataset) -> str:
@@ -133,12 +133,10 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         with atomic_path(out / "config.yaml") as tmp:
             tmp.write_text(yaml.safe_dump({"saqa": str(saqa_dir), **asdict(cfg)}, sort_keys=False))
     opt = torch.optim.AdamW(model.network.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg))
     step, best, elapsed0 = 0, -1.0, 0.0
     if resume:
         st = torch.load(state_path, weights_only=True)
         opt.load_state_dict(st["optimizer"])
-        sched.load_state_dict(st["scheduler"])
         step, best, elapsed0 = int(st["step"]), float(st["best"]), float(st["elapsed"])
     network, opt = acc.prepare(model.network, opt)
     batcher = GroupedBatcher(train_ds, model.tokenizer, stats, tuple(model.config.image_size), model.config.max_actions,
@@ -150,20 +148,22 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
     record: dict[str, Any] = {}
     while step < cfg.max_steps and elapsed0 + (time.perf_counter() - t0) < cfg.max_minutes * 60:
         batch = batcher.next()
+        lr = cfg.lr * lr_factor(cfg, step, elapsed0 + time.perf_counter() - t0)
+        for group in opt.param_groups:
+            group["lr"] = lr
         with acc.autocast():
             loss, m = model_loss(model, network, batch, cfg.aux_weight)
         acc.backward(loss)
         if cfg.grad_clip:
             acc.clip_grad_norm_(network.parameters(), cfg.grad_clip)
         opt.step()
-        sched.step()
         opt.zero_grad()
         step += 1
         seen += len(batch.labels)
         elapsed = elapsed0 + time.perf_counter() - t0
         last = step >= cfg.max_steps or elapsed >= cfg.max_minutes * 60
         record = {"step": step, "loss": loss.item(), **m, "samples_per_s": seen * acc.num_processes / (time.perf_counter() - t0),
-                  "lr": sched.get_last_lr()[0], "elapsed_s": elapsed}
+                  "lr": lr, "elapsed_s": elapsed}
         if step % cfg.eval_every == 0 or last:
             if acc.is_main_process:
                 model.network = acc.unwrap_model(network)
@@ -176,7 +176,7 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
                     best = rep.balanced_accuracy
                     model.save(out / "best", card)
                 model.save(out / "last", card)
-                _save_state(state_path, opt, sched, step, best, elapsed)
+                _save_state(state_path, opt, step, best, elapsed)
                 with open(out / "log.jsonl", "a") as f:
                     f.write(json.dumps(record) + "\n")
             acc.wait_for_everyone()
@@ -195,10 +195,9 @@ def model_loss(model: SemanticWorldModel, network: torch.nn.Module, batch, aux_w
         model.network = saved
 
 
-def _save_state(path: Path, opt, sched, step: int, best: float, elapsed: float) -> None:
+def _save_state(path: Path, opt, step: int, best: float, elapsed: float) -> None:
     with atomic_path(path) as tmp:
-        torch.save({"optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "step": step, "best": best,
-                    "elapsed": elapsed}, tmp)
+        torch.save({"optimizer": opt.state_dict(), "step": step, "best": best, "elapsed": elapsed}, tmp)
 
 
 def eval_only(model_dir: str | os.PathLike, saqa_dir: str | os.PathLike, max_rows: int = 20000) -> dict[str, QAReport]:
