@@ -71,3 +71,19 @@ def test_bad_input_is_one_line_exit_2(run, make, msg):
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and msg in lines[0], r.stderr
+
+
+def test_accelerate_launch_two_cpu_processes(run, tmp_path):
+    """The multi-process path: accelerate launch with 2 CPU processes (gloo) trains and checkpoints once."""
+    import os
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "accelerate.commands.launch", "--num_processes", "2", "--num_machines", "1",
+           "--cpu", "--mixed_precision", "no", "--dynamo_backend", "no", "-m", "swmctl", "train",
+           "--saqa", str(run / "saqa"), "--out", str(tmp_path / "ddp"), "--config", str(run / "cfg.yaml"),
+           "--max-steps", "10"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    lines = (tmp_path / "ddp" / "log.jsonl").read_text().splitlines()
+    assert [json.loads(x)["step"] for x in lines] == [10]  # written once, by the main process
+    assert (tmp_path / "ddp" / "best" / "model.safetensors").is_file()
