@@ -132,7 +132,7 @@ def train(
 ) -> None:
     """Train the Semantic World Model (default) or a base policy.
 
-    Multi-process / multi-GPU: accelerate launch -m swmctl train --saqa ... --out ...
+    Multi-GPU: accelerate launch -m swmctl train ...; CPU processes: torchrun --nproc_per_node 2 -m swmctl train ...
     """
     from swmctl.model import commands
 

@@ -26,7 +26,8 @@ def run(tmp_path_factory):
     assert r.returncode == 0, r.stderr
     (root / "cfg.yaml").write_text("eval_every: 10\neval_rows: 128\nimages_per_batch: 4\n"
                                    "model: {d_model: 32, conv_channels: 32, head_hidden: 64}\n")
-    r = swmctl("train", "--saqa", root / "saqa", "--out", root / "run", "--config", root / "cfg.yaml", "--max-steps", "20")
+    r = swmctl("train", "--saqa", root / "saqa", "--out", root / "run", "--config", root / "cfg.yaml", "--max-steps", "20",
+               "--seed", "1")
     assert r.returncode == 0, r.stderr
     assert "trained to step 20" in r.stdout
     ep = TrajectoryStore(root / "play").load(0)
@@ -62,6 +63,9 @@ def test_eval_only_reports_per_family(run):
     (lambda d: ("ask", d / "frame.png", "Is it?", "--actions", d / "nan.npy", "--model", d / "run"), "NaN"),
     (lambda d: ("train", "--saqa", d / "saqa", "--out", d / "x", "--base-model", d), "not available yet"),
     (lambda d: ("train", "--saqa", d / "nope", "--out", d / "x"), "no such SAQA"),
+    (lambda d: ("train", "--saqa", d / "saqa", "--out", d / "x", "--max-minutes", "0"), "max_minutes"),
+    (lambda d: ("train", "--kind", "policy", "--data", d, "--out", d / "x"), "not available yet"),
+    (lambda d: ("train", "--kind", "dance"), "--kind must be"),
 ])
 def test_bad_input_is_one_line_exit_2(run, make, msg):
     Image.fromarray(np.zeros((10, 10, 3), np.uint8)).save(run / "small.png")
@@ -73,17 +77,18 @@ def test_bad_input_is_one_line_exit_2(run, make, msg):
     assert len(lines) == 1 and msg in lines[0], r.stderr
 
 
-def test_accelerate_launch_two_cpu_processes(run, tmp_path):
-    """The multi-process path: accelerate launch with 2 CPU processes (gloo) trains and checkpoints once."""
+def test_two_cpu_processes_through_accelerate(run, tmp_path):
+    """The multi-process path: 2 CPU processes (torchrun sets the ranks; accelerate wraps the model in
+    DDP over gloo) train, average gradients and checkpoint once."""
     import os
 
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "accelerate.commands.launch", "--num_processes", "2", "--num_machines", "1",
-           "--cpu", "--mixed_precision", "no", "--dynamo_backend", "no", "-m", "swmctl", "train",
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "-m", "swmctl", "train",
            "--saqa", str(run / "saqa"), "--out", str(tmp_path / "ddp"), "--config", str(run / "cfg.yaml"),
            "--max-steps", "10"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
-    lines = (tmp_path / "ddp" / "log.jsonl").read_text().splitlines()
-    assert [json.loads(x)["step"] for x in lines] == [10]  # written once, by the main process
+    lines = [json.loads(x) for x in (tmp_path / "ddp" / "log.jsonl").read_text().splitlines()]
+    assert [x["step"] for x in lines] == [10]  # written once, by the main process
+    assert lines[0]["processes"] == 2
     assert (tmp_path / "ddp" / "best" / "model.safetensors").is_file()

@@ -88,8 +88,7 @@ class GroupedBatcher:
         self.images, self.k, self.max_len = images, questions_per_image, max_question_len
         self.rng = np.random.default_rng(seed)
         self.cache = EpisodeCache(ds, image_size)
-        cols = ds._cols
-        key = (cols["collection"].astype(np.int64) << 40) | (cols["seed"].astype(np.int64) << 16) | cols["start"].astype(np.int64)
+        key = (ds.collections.astype(np.int64) << 40) | (ds.seeds.astype(np.int64) << 16) | ds.starts.astype(np.int64)
         self.key = key  # one value per start frame (collection, seed, start)
         order = np.argsort(key, kind="stable")
         _, starts = np.unique(key[order], return_index=True)
@@ -125,22 +124,22 @@ class GroupedBatcher:
     def make_batch(self, groups: list[np.ndarray]) -> Batch:
         """The batch of the given row indices, one array per start frame (all rows of an array
         must share their collection, seed and start)."""
-        cols = self.ds._cols
+        ds = self.ds
         imgs, idx, questions, acts, labels, fams, hs, tn, tf, tm = [], [], [], [], [], [], [], [], [], []
         for b, rows in enumerate(groups):
             r0 = rows[0]
-            ep = self.cache.get(int(cols["collection"][r0]), int(cols["seed"][r0]))
-            start = int(cols["start"][r0])
+            ep = self.cache.get(int(ds.collections[r0]), int(ds.seeds[r0]))
+            start = int(ds.starts[r0])
             imgs.append(ep["rgb"][start])
             pos = ep["positions"]
             for r in rows:
-                h = int(cols["horizon"][r])
+                h = int(ds.horizons[r])
                 q = str(self._questions[int(r)].as_py())
                 idx.append(b)
                 questions.append(q)
                 acts.append(ep["actions"][start:start + h])
-                labels.append(bool(self.ds.answers[r]))
-                fams.append(self.ds._fam_names[self.ds._fam_codes[r]])
+                labels.append(bool(ds.answers[r]))
+                fams.append(ds.family_names[ds.family_codes[r]])
                 hs.append(h)
                 objs = self._mention(q, ep["names"])
                 now = np.zeros((self.n_roles + 1, 2), np.float32)

@@ -126,10 +126,16 @@ class SemanticWorldModel:
             raise SwmctlError("actions contain NaN or infinite values")
 
     # -- the model ------------------------------------------------------------------------------
-    def loss(self, batch: Batch, aux_weight: float = 1.0) -> tuple[torch.Tensor, dict[str, float]]:
-        """Cross-entropy on the answer + ``aux_weight`` x the attention position loss."""
-        out = self.network(self.network.encode_image(batch.pixel_values), batch.image_index, batch.input_ids,
-                           batch.attention_mask, batch.actions, batch.action_mask)
+    def loss(self, batch: Batch, aux_weight: float = 1.0,
+             network: torch.nn.Module | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+        """Cross-entropy on the answer + ``aux_weight`` x the attention position loss.
+
+        ``network`` is this model's network as wrapped for distributed training, if it is.
+        """
+        net = self.network if network is None else network
+        image_features = (net.module if hasattr(net, "module") else net).encode_image(batch.pixel_values)
+        out = net(image_features, batch.image_index, batch.input_ids, batch.attention_mask, batch.actions,
+                  batch.action_mask)
         ce = F.cross_entropy(out["logits"], batch.labels)
         mask = batch.target_mask[..., None].to(out["object_now"].dtype)
         denom = mask.sum().clamp(min=1.0) * 2

@@ -1,6 +1,7 @@
 """Training the world model on a SAQA dataset, through Hugging Face accelerate.
 
-``accelerate launch -m swmctl train ...`` runs the same loop on several processes/GPUs: each
+``accelerate launch -m swmctl train ...`` (GPUs) or ``torchrun --nproc_per_node N -m swmctl train ...``
+(CPU processes, gloo) runs the same loop on several processes: each
 process draws its own batches (seed + process index), gradients are averaged by accelerate, and
 only the main process evaluates and writes checkpoints. A run folder holds ``last/`` and
 ``best/`` checkpoints, ``trainer_state.pt`` (optimizer, step, elapsed time; plain tensors loaded
@@ -152,7 +153,7 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         for group in opt.param_groups:
             group["lr"] = lr
         with acc.autocast():
-            loss, m = model_loss(model, network, batch, cfg.aux_weight)
+            loss, m = model.loss(batch, cfg.aux_weight, network=network)
         acc.backward(loss)
         if cfg.grad_clip:
             acc.clip_grad_norm_(network.parameters(), cfg.grad_clip)
@@ -163,7 +164,7 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         elapsed = elapsed0 + time.perf_counter() - t0
         last = step >= cfg.max_steps or elapsed >= cfg.max_minutes * 60
         record = {"step": step, "loss": loss.item(), **m, "samples_per_s": seen * acc.num_processes / (time.perf_counter() - t0),
-                  "lr": lr, "elapsed_s": elapsed}
+                  "lr": lr, "elapsed_s": elapsed, "processes": acc.num_processes}
         if step % cfg.eval_every == 0 or last:
             if acc.is_main_process:
                 model.network = acc.unwrap_model(network)
@@ -183,16 +184,6 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         if on_log is not None and acc.is_main_process:
             on_log(record)
     return record
-
-
-def model_loss(model: SemanticWorldModel, network: torch.nn.Module, batch, aux_weight: float):
-    """The loss through the (possibly accelerate-wrapped) network."""
-    saved = model.network
-    model.network = network
-    try:
-        return model.loss(batch, aux_weight)
-    finally:
-        model.network = saved
 
 
 def _save_state(path: Path, opt, step: int, best: float, elapsed: float) -> None:

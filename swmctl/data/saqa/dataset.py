@@ -125,6 +125,24 @@ class SaqaDataset:
     def seeds(self) -> np.ndarray:
         return self._cols["seed"]
 
+    @property
+    def starts(self) -> np.ndarray:
+        return self._cols["start"]
+
+    @property
+    def collections(self) -> np.ndarray:
+        """Per-row index into the source collections (``meta['collections']``)."""
+        return self._cols["collection"]
+
+    @property
+    def family_codes(self) -> np.ndarray:
+        """Per-row family as an index into :attr:`family_names`."""
+        return self._fam_codes
+
+    @property
+    def family_names(self) -> list[str]:
+        return self._fam_names
+
     def families(self) -> np.ndarray:
         """Per-row family names."""
         return np.asarray(self._fam_names, dtype=object)[self._fam_codes]
