@@ -1,12 +1,10 @@
 """collect: storage layout, resume after an interruption (Ctrl-C and kill -9), bad input."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import h5py
 import numpy as np

@@ -19,7 +19,6 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 import torch
 import yaml
 
@@ -29,7 +28,7 @@ from swmctl.model.actions import ActionStats
 from swmctl.model.batching import GroupedBatcher
 from swmctl.model.metrics import QAReport, evaluate
 from swmctl.model.swm import SemanticWorldModel
-from swmctl.utils.io import atomic_path, write_json_atomic
+from swmctl.utils.io import atomic_path
 
 # Per-world facts the model needs: the camera frame size and the action bounds.
 WORLD_IO = {
