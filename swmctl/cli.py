@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+from typer._click.exceptions import ClickException  # typer vendors click; its own classes are raised
 from rich.console import Console
 
 from swmctl.errors import NotAvailableYet, SwmctlError
@@ -209,13 +210,9 @@ def main() -> None:
     except KeyboardInterrupt:
         console.print("interrupted")
         sys.exit(130)
-    except Exception as e:  # click usage errors arrive here in non-standalone mode
-        import click
-
-        if isinstance(e, click.exceptions.ClickException):
-            e.show()
-            sys.exit(e.exit_code)
-        raise
+    except ClickException as e:  # usage errors arrive here in non-standalone mode
+        e.show()
+        sys.exit(e.exit_code)
 
 
 if __name__ == "__main__":

@@ -37,3 +37,10 @@ def test_collect_prints_a_summary(tmp_path):
                "--out", str(tmp_path / "c"))
     assert r.returncode == 0, r.stderr
     assert "collected 2 episodes" in r.stdout and "steps/s" in r.stdout and "success 2/2" in r.stdout
+
+
+def test_unknown_option_is_a_usage_error_not_a_traceback():
+    r = swmctl("collect", "--no-such-flag")
+    assert r.returncode == 2
+    out = r.stdout + r.stderr
+    assert "No such option" in out and "Traceback" not in out
