@@ -61,7 +61,7 @@ def test_eval_only_reports_per_family(run):
     (lambda d: ("ask", d / "small.png", "Is it?", "--model", d / "run"), "expects 180x320"),
     (lambda d: ("ask", d / "frame.png", "Is it?", "--actions", d / "bad_shape.npy", "--model", d / "run"), "shape"),
     (lambda d: ("ask", d / "frame.png", "Is it?", "--actions", d / "nan.npy", "--model", d / "run"), "NaN"),
-    (lambda d: ("train", "--saqa", d / "saqa", "--out", d / "x", "--base-model", d), "not available yet"),
+    (lambda d: ("train", "--saqa", d / "saqa", "--out", d / "x", "--base-model", d), "config.json missing"),
     (lambda d: ("train", "--saqa", d / "nope", "--out", d / "x"), "no such SAQA"),
     (lambda d: ("train", "--saqa", d / "saqa", "--out", d / "x", "--max-minutes", "0"), "max_minutes"),
     (lambda d: ("train", "--kind", "policy", "--data", d, "--out", d / "x"), "not available yet"),

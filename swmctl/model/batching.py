@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from swmctl.data.saqa import SaqaDataset
 from swmctl.envs import get_world
@@ -30,6 +31,24 @@ def downsample(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
         return frames
     x = frames.reshape(*frames.shape[:-3], size[0], fh, size[1], fw, 3).astype(np.uint16)
     return ((x.sum((-4, -2)) + fh * fw // 2) // (fh * fw)).astype(np.uint8)
+
+
+def resize_frames(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """uint8 frames (..., H, W, 3) -> (..., h, w, 3) at the model's input ``size``.
+
+    Integer factors (the embedded model's sizes) use the exact area average of :func:`downsample`;
+    any other size (e.g. 180x320 LangTable frames into PaliGemma's square 224x224, which its own
+    processor also reaches by resizing without keeping the aspect ratio) is an antialiased
+    bilinear resize.
+    """
+    h, w = frames.shape[-3:-1]
+    size = (int(size[0]), int(size[1]))
+    if h % size[0] == 0 and w % size[1] == 0:
+        return downsample(frames, size)
+    x = torch.tensor(frames).reshape(-1, h, w, 3).permute(0, 3, 1, 2).float()  # a copy: frames may be read-only
+    y = F.interpolate(x, size=size, mode="bilinear", antialias=True, align_corners=False)
+    y = y.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1)
+    return y.reshape(*frames.shape[:-3], *size, 3).numpy()
 
 
 @dataclass
@@ -66,7 +85,7 @@ class EpisodeCache:
         store = self.ds.store(collection)
         episode = store.load(seed)
         world = get_world(episode.attrs["env"])
-        ep = {"rgb": downsample(episode.rgb, self.image_size), "actions": episode.actions,
+        ep = {"rgb": resize_frames(episode.rgb, self.image_size), "actions": episode.actions,
               "positions": world.image_positions(episode.states, episode.attrs),
               "names": world.object_names(episode.attrs)}
         self._cache[key] = ep

@@ -11,7 +11,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from swmctl.errors import NotAvailableYet, SwmctlError
+from swmctl.errors import SwmctlError
 
 
 def resolve_checkpoint(path: Path | None) -> Path:
@@ -27,14 +27,20 @@ def resolve_checkpoint(path: Path | None) -> Path:
     raise SwmctlError(f"{p} holds no world-model checkpoint (model.safetensors)")
 
 
-def run_train(saqa: Path | None, out: Path | None, config: Path | None, base_model: Path | None, lora: bool,
+def run_train(saqa: Path | None, out: Path | None, config: Path | None, base_model: Path | str | None, lora: bool,
               max_minutes: float | None, max_steps: int | None, seed: int | None) -> None:
+    """``swmctl train`` of the world model: the embedded one, or with ``base_model`` a local
+    PaliGemma checkpoint fine-tuned in full or, with ``lora``, through LoRA adapters."""
     from swmctl.model.train import TrainConfig, train
 
-    if base_model is not None or lora:
-        raise NotAvailableYet("fine-tuning a local Hugging Face checkpoint (--base-model/--lora) is not available yet")
     if saqa is None or out is None:
         raise SwmctlError("swmctl train needs --saqa SAQA_DIR and --out RUN_DIR")
+    if lora and base_model is None:
+        raise SwmctlError("--lora needs --base-model PATH (LoRA adapts a PaliGemma checkpoint)")
+    if base_model is not None:
+        from swmctl.model.paligemma import check_base_model
+
+        check_base_model(base_model)
     cfg = TrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
     from swmctl.data.saqa.dataset import read_meta
 
@@ -53,7 +59,7 @@ def run_train(saqa: Path | None, out: Path | None, config: Path | None, base_mod
             frac = max(r["elapsed_s"] / budget, r["step"] / cfg.max_steps)
             progress.update(task, completed=frac * budget, info=info)
 
-        last = train(saqa, out, cfg, on_log=on_log)
+        last = train(saqa, out, cfg, on_log=on_log, base_model=base_model, lora=lora)
     Console().print(f"trained to step {last.get('step')} in {last.get('elapsed_s', 0):.0f} s; "
                     f"checkpoints in {out}/best and {out}/last")
 

@@ -68,7 +68,8 @@ def evaluate(model: SemanticWorldModel, ds: SaqaDataset, max_rows: int = 4096, s
              questions_per_image: int = 8) -> QAReport:
     """Accuracy on up to ``max_rows`` rows of ``ds``, drawn uniformly (the natural answer mix)."""
     batcher = GroupedBatcher(ds, model.tokenizer, model.action_stats, tuple(model.config.image_size),
-                             model.config.max_actions, n_roles=model.config.n_roles, balance=False, seed=seed)
+                             model.config.max_actions, n_roles=model.config.n_roles, balance=False, seed=seed,
+                             max_question_len=model.config.max_question_len)
     rng = np.random.default_rng(seed)
     rows = np.sort(rng.choice(len(ds), size=min(max_rows, len(ds)), replace=False))
     # group rows that share a start frame so each frame is encoded once

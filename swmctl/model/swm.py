@@ -5,6 +5,11 @@ trainer and the planners call: the training loss, p(yes) for a few questions, ba
 many action sequences against one image (the image is encoded once), and gradients w.r.t. the
 actions. p(yes) is the softmax over the answer vocabulary {no, yes} (the classifier's two
 classes), i.e. normalised over the two answers.
+
+Two backbones share this interface (``network.encode_image`` once per image, then
+``network(features, image_index, ids, attention_mask, actions, action_mask)["logits"]``): the
+embedded model (``swmctl.model.embedded``, trained from scratch) and a local PaliGemma checkpoint
+(``swmctl.model.paligemma``, full fine-tuning or LoRA); ``swm.json`` records which.
 """
 
 from __future__ import annotations
@@ -25,8 +30,9 @@ from transformers.utils import logging as hf_logging
 
 from swmctl.errors import SwmctlError
 from swmctl.model.actions import ActionStats
-from swmctl.model.batching import Batch, downsample
+from swmctl.model.batching import Batch, resize_frames
 from swmctl.model.embedded import EmbeddedSWM, EmbeddedSWMConfig
+from swmctl.model.paligemma import PaliGemmaSWM, from_base, load_network
 from swmctl.model.tokenizer import build_tokenizer, load_tokenizer
 
 hf_logging.disable_progress_bar()  # no "Loading weights" bars in CLI output
@@ -36,18 +42,32 @@ META = "swm.json"
 
 
 class SemanticWorldModel:
-    def __init__(self, network: EmbeddedSWM, tokenizer: Any, action_stats: ActionStats, world: str,
-                 source_image_size: tuple[int, int]):
+    def __init__(self, network: EmbeddedSWM | PaliGemmaSWM, tokenizer: Any, action_stats: ActionStats, world: str,
+                 source_image_size: tuple[int, int], base_model: str | None = None):
         if network.config.action_dim != action_stats.dim:
             raise SwmctlError(f"action statistics have {action_stats.dim} dims, the model {network.config.action_dim}")
         self.network, self.tokenizer, self.action_stats = network, tokenizer, action_stats
         self.world = world
         self.source_image_size = tuple(source_image_size)  # the camera image the model expects
+        self.base_model = base_model  # the PaliGemma folder it was fine-tuned from (provenance only)
+
+    @property
+    def backbone(self) -> str:
+        return "paligemma" if isinstance(self.network, PaliGemmaSWM) else "embedded"
 
     # -- construction and persistence ---------------------------------------------------------
     @classmethod
     def build(cls, questions: Sequence[str], action_stats: ActionStats, world: str,
-              source_image_size: tuple[int, int], **config: Any) -> "SemanticWorldModel":
+              source_image_size: tuple[int, int], base_model: str | os.PathLike | None = None,
+              lora: bool = False, **config: Any) -> "SemanticWorldModel":
+        """A new model: the embedded network (``config``: EmbeddedSWMConfig overrides, tokenizer
+        built from ``questions``), or with ``base_model`` a local PaliGemma checkpoint with its own
+        tokenizer and image size (``config``: ``swmctl.model.paligemma.OPTIONS``), LoRA if ``lora``."""
+        if base_model is not None:
+            network, ptok = from_base(base_model, action_stats.dim, lora=lora, **config)
+            return cls(network, ptok, action_stats, world, source_image_size, base_model=str(base_model))
+        if lora:
+            raise SwmctlError("LoRA needs a PaliGemma base model (--base-model PATH)")
         tok = build_tokenizer(questions)
         cfg = EmbeddedSWMConfig(vocab_size=len(tok), action_dim=action_stats.dim, pad_token_id=tok.pad_token_id,
                                 **config)
@@ -63,7 +83,10 @@ class SemanticWorldModel:
             self.network.save_pretrained(tmp, safe_serialization=True)
             self.tokenizer.save_pretrained(tmp)
             self.action_stats.save(tmp)
-            meta = {"world": self.world, "source_image_size": list(self.source_image_size)}
+            meta = {"world": self.world, "source_image_size": list(self.source_image_size),
+                    "backbone": self.backbone}
+            if self.backbone == "paligemma":
+                meta.update(base_model=self.base_model, lora=self.network.lora)
             (tmp / META).write_text(json.dumps(meta, indent=2) + "\n")
             (tmp / CARD).write_text(model_card(self, card or {}))
             old = None
@@ -88,13 +111,22 @@ class SemanticWorldModel:
             meta = json.loads((path / META).read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise SwmctlError(f"cannot read {path / META}: {e}") from None
-        network = EmbeddedSWM.from_pretrained(str(path), local_files_only=True, use_safetensors=True)
+        backbone = meta.get("backbone", "embedded")  # checkpoints from before the PaliGemma backbone
+        if backbone == "paligemma":
+            network, tok = load_network(path)
+        elif backbone == "embedded":
+            network = EmbeddedSWM.from_pretrained(str(path), local_files_only=True, use_safetensors=True)
+            tok = load_tokenizer(path)
+        else:
+            raise SwmctlError(f"{path / META} names an unknown backbone {backbone!r}")
         network.eval()
-        return cls(network, load_tokenizer(path), ActionStats.load(path), meta["world"], tuple(meta["source_image_size"]))
+        return cls(network, tok, ActionStats.load(path), meta["world"], tuple(meta["source_image_size"]),
+                   base_model=meta.get("base_model"))
 
     # -- inputs ---------------------------------------------------------------------------------
     @property
-    def config(self) -> EmbeddedSWMConfig:
+    def config(self) -> Any:
+        """The network's config: EmbeddedSWMConfig, or PaliGemmaConfig with the world-model keys."""
         return self.network.config
 
     def preprocess(self, images: np.ndarray) -> torch.Tensor:
@@ -107,7 +139,7 @@ class SemanticWorldModel:
         if tuple(images.shape[1:3]) != self.source_image_size:
             raise SwmctlError(f"image is {images.shape[1]}x{images.shape[2]}, the model expects "
                               f"{self.source_image_size[0]}x{self.source_image_size[1]} ({self.world} camera frames)")
-        small = downsample(images, tuple(self.config.image_size))
+        small = resize_frames(images, tuple(self.config.image_size))
         return torch.from_numpy(np.ascontiguousarray(small)).permute(0, 3, 1, 2).float() / 255.0
 
     def tokenize(self, questions: Sequence[str]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -137,19 +169,28 @@ class SemanticWorldModel:
         out = net(image_features, batch.image_index, batch.input_ids, batch.attention_mask, batch.actions,
                   batch.action_mask)
         ce = F.cross_entropy(out["logits"], batch.labels)
-        mask = batch.target_mask[..., None].to(out["object_now"].dtype)
-        denom = mask.sum().clamp(min=1.0) * 2
-        aux = (((out["object_now"] - batch.target_now) ** 2 + (out["object_future"] - batch.target_future) ** 2)
-               * mask).sum() / denom
+        if "object_now" in out:
+            mask = batch.target_mask[..., None].to(out["object_now"].dtype)
+            denom = mask.sum().clamp(min=1.0) * 2
+            aux = (((out["object_now"] - batch.target_now) ** 2 + (out["object_future"] - batch.target_future) ** 2)
+                   * mask).sum() / denom
+        else:  # a backbone without attention positions to supervise (PaliGemma): answers only
+            aux = ce.new_zeros(())
         acc = (out["logits"].argmax(-1) == batch.labels).float().mean()
         return ce + aux_weight * aux, {"ce": ce.item(), "aux": aux.item(), "acc": acc.item()}
 
-    def score(self, image: np.ndarray, candidates: torch.Tensor, questions: Sequence[str],
-              prefix_lengths: Sequence[int] | None = None) -> torch.Tensor:
+    def encode_image(self, image: np.ndarray) -> torch.Tensor:
+        """Image features to pass to ``score(image_features=...)`` so a planner encodes each frame once."""
+        return self.network.encode_image(self.preprocess(image))
+
+    def score(self, image: np.ndarray | None, candidates: torch.Tensor, questions: Sequence[str],
+              prefix_lengths: Sequence[int] | None = None,
+              image_features: torch.Tensor | None = None) -> torch.Tensor:
         """p(yes) of every question after every prefix of every candidate: (N, P, Q).
 
         ``candidates`` (N, T, A) are raw actions (gradients flow to them if they require grad);
-        ``prefix_lengths`` defaults to [T]. One image encoding and one batched forward pass.
+        ``prefix_lengths`` defaults to [T]. One image encoding (skipped when ``image_features``
+        from ``encode_image`` are given) and one batched forward pass.
         """
         cand = torch.as_tensor(candidates, dtype=torch.float32)
         self.check_actions(cand)
@@ -157,7 +198,7 @@ class SemanticWorldModel:
         prefixes = list(prefix_lengths) if prefix_lengths is not None else [t]
         if any(not 0 <= p <= t for p in prefixes):
             raise SwmctlError(f"prefix lengths must be in [0, {t}], got {prefixes}")
-        feats = self.network.encode_image(self.preprocess(image))
+        feats = self.encode_image(image) if image_features is None else image_features
         ids, am = self.tokenize(questions)
         nq, npre = len(questions), len(prefixes)
         # rows ordered (candidate, prefix, question)
@@ -187,8 +228,14 @@ class SemanticWorldModel:
 
 def model_card(model: SemanticWorldModel, info: dict[str, Any]) -> str:
     n = sum(p.numel() for p in model.network.parameters())
+    backbone = "embedded"
+    if model.backbone == "paligemma":
+        trained = sum(p.numel() for p in model.network.parameters() if p.requires_grad)
+        how = (f"LoRA r={model.network.peft_config['default'].r}, {trained / 1e6:.3f} M trainable"
+               if model.network.lora else "full fine-tuning")
+        backbone = f"PaliGemma from {model.base_model} ({how})"
     lines = [f"# swmctl world model ({model.world})", "",
-             f"- backbone: embedded ({n / 1e6:.2f} M parameters), input {model.config.image_size[0]}x"
+             f"- backbone: {backbone} ({n / 1e6:.2f} M parameters), input {model.config.image_size[0]}x"
              f"{model.config.image_size[1]} from {model.source_image_size[0]}x{model.source_image_size[1]} frames",
              f"- actions: {model.action_stats.dim}-D, normalised to [-1, 1] from low {list(model.action_stats.low)} "
              f"high {list(model.action_stats.high)}, at most {model.config.max_actions}"]

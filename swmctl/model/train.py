@@ -27,6 +27,7 @@ from swmctl.errors import SwmctlError
 from swmctl.model.actions import ActionStats
 from swmctl.model.batching import GroupedBatcher
 from swmctl.model.metrics import QAReport, evaluate
+from swmctl.model.paligemma import check_base_model
 from swmctl.model.swm import SemanticWorldModel
 from swmctl.utils.io import atomic_path
 
@@ -108,9 +109,20 @@ def _all_questions(path: Path) -> list[str]:
 
 
 def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainConfig,
-          on_log: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
-    """Train (or resume) a world model; returns the final log record."""
+          on_log: Callable[[dict[str, Any]], None] | None = None, base_model: str | os.PathLike | None = None,
+          lora: bool = False) -> dict[str, Any]:
+    """Train (or resume) a world model; returns the final log record.
+
+    ``base_model``: a local PaliGemma checkpoint folder to fine-tune (fully, or with LoRA adapters
+    if ``lora``) instead of the embedded model; ``cfg.model`` then holds
+    ``swmctl.model.paligemma.OPTIONS`` overrides. Resuming needs the same backbone options.
+    """
     from accelerate import Accelerator
+
+    if lora and base_model is None:
+        raise SwmctlError("--lora needs --base-model PATH (LoRA adapts a PaliGemma checkpoint)")
+    if base_model is not None:
+        check_base_model(base_model)  # one-line errors before any data is read
 
     saqa_dir, out = Path(saqa_dir), Path(out_dir)
     acc = Accelerator(cpu=not torch.cuda.is_available())
@@ -124,6 +136,11 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
     resume = (out / "last").is_dir() and state_path.is_file()
     if resume:
         model = SemanticWorldModel.load(out / "last")
+        _check_resume(model, out, base_model, lora)
+        model.network.train()
+    elif base_model is not None:
+        model = SemanticWorldModel.build([], stats, world, io["source_image_size"], base_model=base_model, lora=lora,
+                                         **{"max_actions": 32, **cfg.model})  # image size: the checkpoint's
         model.network.train()
     else:
         model_cfg = {"image_size": io["image_size"], "max_actions": 32, **cfg.model}
@@ -131,8 +148,12 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
     out.mkdir(parents=True, exist_ok=True)
     if acc.is_main_process:
         with atomic_path(out / "config.yaml") as tmp:
-            tmp.write_text(yaml.safe_dump({"saqa": str(saqa_dir), **asdict(cfg)}, sort_keys=False))
-    opt = torch.optim.AdamW(model.network.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+            run = {"saqa": str(saqa_dir), "base_model": None if base_model is None else str(base_model), "lora": lora}
+            tmp.write_text(yaml.safe_dump({**run, **asdict(cfg)}, sort_keys=False))
+    # only what is trainable: under LoRA the frozen base has no optimiser state (and the same
+    # filter after a reload gives the same parameter order, so a resumed optimiser state fits)
+    params = [p for p in model.network.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     step, best, elapsed0 = 0, -1.0, 0.0
     if resume:
         st = torch.load(state_path, weights_only=True)
@@ -142,7 +163,8 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
     batcher = GroupedBatcher(train_ds, model.tokenizer, stats, tuple(model.config.image_size), model.config.max_actions,
                              n_roles=model.config.n_roles, images=cfg.images_per_batch,
                              questions_per_image=cfg.questions_per_image,
-                             seed=cfg.seed * 1000 + acc.process_index + step)
+                             seed=cfg.seed * 1000 + acc.process_index + step,
+                             max_question_len=model.config.max_question_len)
     t0 = time.perf_counter()
     seen = 0
     record: dict[str, Any] = {}
@@ -183,6 +205,16 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         if on_log is not None and acc.is_main_process:
             on_log(record)
     return record
+
+
+def _check_resume(model: SemanticWorldModel, out: Path, base_model: str | os.PathLike | None, lora: bool) -> None:
+    """Resuming continues the run's own backbone: asking for another one is an error, not a restart."""
+    was = "the embedded model" if model.backbone == "embedded" else \
+        f"PaliGemma ({'LoRA' if model.network.lora else 'full fine-tuning'})"
+    asked = "the embedded model" if base_model is None else f"PaliGemma ({'LoRA' if lora else 'full fine-tuning'})"
+    if was != asked:
+        raise SwmctlError(f"{out} is a run of {was}, this command asks for {asked}; "
+                          "re-run with the run's own --base-model/--lora options or use a new --out")
 
 
 def _save_state(path: Path, opt, step: int, best: float, elapsed: float) -> None:
