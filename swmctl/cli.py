@@ -164,35 +164,79 @@ def ask(
 
 @app.command()
 def plan(
-    model: Optional[Path] = typer.Option(None, help="Trained world-model run folder."),
-    task: Optional[str] = typer.Option(None, help="Task name (its YAML spec in templates/tasks/)."),
-    image: Optional[Path] = typer.Option(None, help="Current camera image (PNG)."),
+    model: Optional[Path] = typer.Option(None, help="Trained world-model run folder (its best/ checkpoint)."),
+    task: Optional[str] = typer.Option(None, help="Task name, e.g. reach_blue_cube, push_red_moon_to_blue_cube, "
+                                       "separate_green_star_from_red_moon_and_blue_cube (spec: templates/tasks/)."),
+    image: Optional[Path] = typer.Option(None, help="Current camera image (PNG) at the camera's resolution."),
     planner: str = typer.Option("mppi", help="mppi | gradient."),
-    proposal: Optional[Path] = typer.Option(None, help="Initial action proposal (.npy) for gradient planning."),
+    proposal: Optional[Path] = typer.Option(None, help="Initial action sequence (.npy, (horizon, action_dim)): "
+                                            "the start of gradient planning, MPPI's first candidate."),
+    settings: Optional[list[str]] = typer.Option(None, "--set", help="Planner setting key=value, repeatable "
+                                                 "(mppi: iterations, samples, elites, temperature, init_std, "
+                                                 "std_min, std_max; gradient: iterations, lr, clip)."),
+    out: Path = typer.Option(Path("plan.npy"), help="Where the planned actions are written (.npy)."),
+    subgoal: int = typer.Option(1, help="Which subgoal of a multi-step task to plan for (1-based)."),
+    horizon: int = typer.Option(16, help="Actions planned."),
+    subchunk: int = typer.Option(8, help="The value sums p(desired) over prefixes of this many actions."),
+    seed: int = typer.Option(0, help="Seed of the planner's random generator."),
+    json_out: bool = typer.Option(False, "--json", help="Print JSON for scripts."),
 ) -> None:
-    """Plan an action chunk that makes the task's desired answers likely."""
-    _not_yet("plan")
+    """Plan an action chunk that makes the task's desired answers likely.
+
+    Prints the planned actions, the value before/after and the time, and writes them to --out.
+    """
+    from swmctl.planning.commands import run_plan
+
+    run_plan(model, task, image, planner, proposal, settings, out, subgoal, horizon, subchunk, seed, json_out)
 
 
 @app.command("eval")
 def eval_cmd(
-    task: Optional[str] = typer.Option(None, help="Task name."),
-    model: Optional[Path] = typer.Option(None, help="World-model run folder."),
-    policy: Optional[Path] = typer.Option(None, help="Base-policy run folder."),
-    planner: str = typer.Option("mppi", help="mppi | gradient."),
-    seeds: str = typer.Option("6000-6049", help="Evaluation seeds."),
-    ood: bool = typer.Option(False, "--ood", help="Out-of-distribution variant."),
+    task: Optional[str] = typer.Option(None, help="Task name (see swmctl plan --help)."),
+    model: Optional[Path] = typer.Option(None, help="World-model run folder (needed to plan)."),
+    policy: Optional[Path] = typer.Option(None, help="Base-policy run folder: its proposals start the planner "
+                                          "(or act alone with --planner none)."),
+    planner: str = typer.Option("mppi", help="mppi | gradient | none (the base policy alone)."),
+    seeds: str = typer.Option("6000-6049", help="Evaluation seeds, e.g. 6000-6049."),
+    ood: bool = typer.Option(False, "--ood", help="Out-of-distribution variant (LangTable: the OOD block set; "
+                             "OGBench: the new floor colour)."),
+    out: Optional[Path] = typer.Option(None, help="Output folder: eval_info.json, episodes/, videos/ "
+                                       "(default eval/TASK_PLANNER). Re-running resumes it."),
+    workers: int = typer.Option(1, min=1, help="Parallel episode workers (processes)."),
+    videos: int = typer.Option(2, min=0, help="Record mp4 videos of the first N seeds."),
+    settings: Optional[list[str]] = typer.Option(None, "--set", help="Planner setting key=value, repeatable."),
+    execute: int = typer.Option(4, help="Actions executed from each plan before replanning."),
+    horizon: int = typer.Option(16, help="Actions planned."),
+    subchunk: int = typer.Option(8, help="Value prefix length."),
+    proposals: int = typer.Option(1, help="Base-policy samples per plan (MPPI candidates / gradient starts)."),
+    max_steps: Optional[int] = typer.Option(None, help="Episode length (default: LangTable 120, OGBench 200)."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+    json_out: bool = typer.Option(False, "--json", help="Print the aggregate as JSON."),
 ) -> None:
-    """Closed-loop evaluation: success rate with a 95% interval."""
-    _not_yet("eval")
+    """Closed-loop evaluation: replan every --execute actions; success rate with a 95% Wilson interval.
+
+    Writes eval_info.json (per-episode seeds and outcomes, aggregates), episodes/ and videos/.
+    """
+    from swmctl.planning.commands import run_eval
+
+    run_eval(task, model, policy, planner, seeds, ood, out, workers, videos, settings, execute, horizon,
+             subchunk, proposals, max_steps, progress, json_out)
 
 
 @app.command("bench-speed")
 def bench_speed(
-    model: Optional[Path] = typer.Option(None, help="World-model run folder (default: an untrained default model)."),
+    model: Optional[Path] = typer.Option(None, help="World-model run folder (default: an untrained default-size "
+                                         "embedded model, which costs the same)."),
+    world: str = typer.Option("langtable", help="langtable | ogbench (without --model)."),
+    task: Optional[str] = typer.Option(None, help="Task whose questions are scored (default: reach)."),
+    repeats: int = typer.Option(5, min=1, help="Timed plans per planner (the median is reported)."),
+    json_out: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """Time one planned action chunk for MPPI and gradient planning."""
-    _not_yet("bench-speed")
+    """Time one planned action chunk: MPPI (8 iterations x 16 samples) and gradient (10 iterations,
+    one candidate), horizon 16, sub-chunk 8; and batched vs one-call-per-row scoring."""
+    from swmctl.planning.commands import run_bench_speed
+
+    run_bench_speed(model, world, task, repeats, json_out)
 
 
 def main() -> None:

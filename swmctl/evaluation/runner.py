@@ -1,0 +1,245 @@
+"""Closed-loop evaluation of a planner (and/or base policy) over seeds, in parallel, resumable.
+
+Each finished episode is written at once as ``episodes/seed_<s>.json`` (atomically), so an
+interrupted evaluation re-run with the same settings skips what is done. ``eval_info.json`` holds
+per-episode seeds and outcomes and the aggregate success rate with a 95% Wilson interval; the
+first ``videos`` seeds are rendered to ``videos/seed_<s>.mp4``. An episode succeeds if the task
+succeeds at any step (the env stops there).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import signal
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from swmctl.errors import SwmctlError
+from swmctl.evaluation.envs import check_task, make_eval_env, success_of
+from swmctl.evaluation.intervals import wilson_interval
+from swmctl.utils.io import atomic_path, write_json_atomic
+
+EPISODES = "episodes"
+VIDEOS = "videos"
+INFO = "eval_info.json"
+CONFIG = "eval_config.json"
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """What is evaluated. ``planner=None`` runs the base policy alone."""
+
+    world: str
+    task: str
+    seeds: tuple[int, ...]
+    model: str | None = None  # world-model checkpoint folder
+    policy: str | None = None  # base-policy checkpoint folder (the proposer)
+    planner: str | None = "mppi"
+    planner_settings: dict[str, Any] = field(default_factory=dict)
+    ood: bool = False
+    horizon: int = 16
+    subchunk: int = 8
+    execute: int = 4
+    proposals: int = 1
+    max_steps: int | None = None
+
+    def identity(self) -> dict[str, Any]:
+        """Everything but the seeds: a resumed run must match it."""
+        d = asdict(self)
+        d.pop("seeds")
+        return d
+
+    def check(self) -> None:
+        if not self.seeds:
+            raise SwmctlError("no seeds to evaluate")
+        if self.planner is not None and self.model is None:
+            raise SwmctlError("planning needs a world model: pass --model RUN_DIR")
+        if self.planner is None and self.policy is None:
+            raise SwmctlError("nothing to evaluate: pass --model with --planner, or --policy")
+        if not 1 <= self.execute <= self.horizon:
+            raise SwmctlError(f"--execute must be in [1, {self.horizon}], got {self.execute}")
+        check_task(self.world, self.task, self.ood)
+
+
+# -- worker side ----------------------------------------------------------------------------------
+_STATE: dict[str, Any] = {}
+
+
+def build_agent(cfg: EvalConfig) -> Any:
+    """The agent of ``cfg``: world model + planner, optionally with a base-policy proposer."""
+    import torch
+
+    from swmctl.planning.agent import PlanningAgent
+    from swmctl.planning.base import get_planner
+    from swmctl.planning.spec import load_task_spec
+
+    model = proposer = planner = None
+    if cfg.model is not None:
+        from swmctl.model.swm import SemanticWorldModel
+
+        model = SemanticWorldModel.load(cfg.model)
+        model.network.eval()
+        for p in model.network.parameters():
+            p.requires_grad_(False)  # planning differentiates w.r.t. actions only
+    if cfg.policy is not None:
+        from swmctl.policies.proposer import load_proposer
+
+        proposer = load_proposer(cfg.policy, cfg.world, cfg.horizon)
+    if cfg.planner is not None:
+        planner = get_planner(cfg.planner, **cfg.planner_settings)
+    # the spec is rebuilt per episode (separate tasks draw their avoid blocks at reset)
+    needs_info = cfg.world == "langtable" and cfg.task.startswith("separate_") and "_from_" not in cfg.task
+    spec = None if needs_info else load_task_spec(cfg.world, cfg.task)
+    torch.manual_seed(0)
+    return PlanningAgent(model, spec, planner, cfg.horizon, cfg.subchunk, cfg.execute, proposer, cfg.proposals)
+
+
+def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | None = None) -> dict[str, Any]:
+    """One closed-loop episode; returns its record (and writes its video if asked)."""
+    from swmctl.planning.spec import load_task_spec
+
+    t0 = time.perf_counter()
+    frame, info = env.reset(seed=int(seed))
+    agent.reset(load_task_spec(cfg.world, cfg.task, info), seed=int(seed))
+    agent.observe(frame, info)
+    frames = [frame] if video is not None else None
+    success, steps, done = success_of(info), 0, success_of(info)
+    while not done:
+        for action in agent.act(frame):
+            frame, _, terminated, truncated, info = env.step(action)
+            steps += 1
+            agent.observe(frame, info)
+            if frames is not None:
+                frames.append(frame)
+            success = success or success_of(info)
+            if terminated or truncated:
+                done = True
+                break
+    st = agent.stats
+    rec = {"seed": int(seed), "success": bool(success), "steps": steps, "plans": st.plans,
+           "plan_s": round(st.plan_seconds, 4), "model_calls": st.model_calls,
+           "mean_value_gain": float(np.mean(st.value_gain)) if st.value_gain else None,
+           "subgoal_reached": agent.subgoal_index, "subgoal_switch_steps": st.subgoal_switches,
+           "wall_s": round(time.perf_counter() - t0, 3)}
+    if frames is not None:
+        write_video(video, frames)
+        rec["video"] = str(video.name)
+    return rec
+
+
+def write_video(path: Path, frames: list[np.ndarray], fps: int = 10) -> None:
+    """An mp4 of ``frames``, written atomically."""
+    import imageio.v2 as imageio
+
+    with atomic_path(path, suffix=".partial.mp4") as tmp:
+        imageio.mimwrite(tmp, [np.asarray(f) for f in frames], fps=fps, macro_block_size=1)
+
+
+def _worker_init(cfg_dict: dict[str, Any], threads: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    import torch
+
+    torch.set_num_threads(threads)
+    cfg = _from_dict(cfg_dict)
+    _STATE["cfg"] = cfg
+    _STATE["env"] = make_eval_env(cfg.world, cfg.task, cfg.ood, cfg.max_steps)
+    _STATE["agent"] = build_agent(cfg)
+
+
+def _worker_run(job: tuple[int, str | None]) -> dict[str, Any]:
+    seed, video = job
+    return run_episode(_STATE["cfg"], seed, _STATE["env"], _STATE["agent"], Path(video) if video else None)
+
+
+def _from_dict(d: dict[str, Any]) -> EvalConfig:
+    return EvalConfig(**{**d, "seeds": tuple(d["seeds"])})
+
+
+# -- parent side ----------------------------------------------------------------------------------
+def _load_done(folder: Path) -> dict[int, dict[str, Any]]:
+    done = {}
+    if folder.is_dir():
+        for p in folder.glob("seed_*.json"):
+            try:
+                rec = json.loads(p.read_text())
+                done[int(rec["seed"])] = rec
+            except (OSError, ValueError, KeyError):
+                p.unlink(missing_ok=True)  # unreadable: run that episode again
+    return done
+
+
+def summarize(cfg: EvalConfig, records: list[dict[str, Any]], eval_s: float) -> dict[str, Any]:
+    n = len(records)
+    k = sum(r["success"] for r in records)
+    lo, hi = wilson_interval(k, n)
+    plans = sum(r["plans"] for r in records)
+    return {
+        "config": {**cfg.identity(), "seeds": list(cfg.seeds)},
+        "per_episode": sorted(records, key=lambda r: r["seed"]),
+        "aggregated": {
+            "episodes": n, "successes": k, "pc_success": 100.0 * k / n if n else 0.0,
+            "ci95": [round(100.0 * lo, 2), round(100.0 * hi, 2)], "interval": "wilson",
+            "eval_s": round(eval_s, 2), "eval_ep_s": round(eval_s / n, 3) if n else None,
+            "plan_s_per_chunk": round(sum(r["plan_s"] for r in records) / plans, 4) if plans else None,
+        },
+    }
+
+
+def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
+             on_episode: Callable[[dict[str, Any], int, int], None] | None = None) -> dict[str, Any]:
+    """Run (or resume) the evaluation of ``cfg`` into ``out``; returns the eval_info dict."""
+    cfg.check()
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise SwmctlError(f"--out {out} is a file, not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    cfg_path = out / CONFIG
+    if cfg_path.exists():
+        try:
+            old = json.loads(cfg_path.read_text())
+        except (OSError, ValueError):
+            old = None
+        if old is not None and old != json.loads(json.dumps(cfg.identity())):
+            raise SwmctlError(f"{out} holds an evaluation with other settings; use another --out")
+    write_json_atomic(cfg_path, cfg.identity())
+    done = {s: r for s, r in _load_done(out / EPISODES).items() if s in set(cfg.seeds)}
+    video_seeds = set(list(cfg.seeds)[:max(0, videos)])
+    jobs = [(s, str(out / VIDEOS / f"seed_{s}.mp4") if s in video_seeds else None)
+            for s in cfg.seeds if s not in done]
+    t0 = time.perf_counter()
+
+    def finished(rec: dict[str, Any]) -> None:
+        write_json_atomic(out / EPISODES / f"seed_{rec['seed']}.json", rec)
+        done[rec["seed"]] = rec
+        if on_episode is not None:
+            on_episode(rec, len(done), len(cfg.seeds))
+
+    workers = max(1, min(int(workers), len(jobs) or 1))
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    pool = None
+    try:
+        if workers == 1:
+            _worker_init(asdict(cfg), threads)
+            signal.signal(signal.SIGINT, signal.default_int_handler)  # in-process: Ctrl-C interrupts
+            for job in jobs:
+                finished(_worker_run(job))
+        else:
+            pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init, initargs=(asdict(cfg), threads))
+            for rec in pool.imap_unordered(_worker_run, jobs):
+                finished(rec)
+            pool.close()
+            pool.join()
+            pool = None
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+    info = summarize(cfg, list(done.values()), time.perf_counter() - t0)
+    write_json_atomic(out / INFO, info)
+    return info

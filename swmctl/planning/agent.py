@@ -1,0 +1,116 @@
+"""The closed-loop planning agent: plan ``horizon`` actions, execute the first ``execute``, replan.
+
+Subgoals are pursued in order; before each plan the world model's zero-horizon answers on the
+current frame decide whether the current subgoal is complete (``Subgoal.is_done``). A proposer
+(a base policy) gives the starting sequences; without one, MPPI warm-starts from the previous plan
+shifted by the executed actions and the gradient planner starts from that shifted plan too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from swmctl.planning.base import Planner, PlanResult
+from swmctl.planning.spec import TaskSpec
+from swmctl.planning.value import Scorer, ValueFunction
+
+
+class Proposer(Protocol):
+    """A base policy: sees every frame (``observe``), proposes ``n`` sequences of ``horizon`` raw actions."""
+
+    def reset(self) -> None: ...
+
+    def observe(self, frame: np.ndarray, info: dict[str, Any]) -> None: ...
+
+    def propose(self, n: int, generator: torch.Generator) -> np.ndarray: ...
+
+
+@dataclass
+class AgentStats:
+    plans: int = 0
+    plan_seconds: float = 0.0
+    model_calls: int = 0
+    value_gain: list[float] = field(default_factory=list)  # V(plan) - V(proposal) where a proposal exists
+    subgoal_switches: list[int] = field(default_factory=list)  # step at which each subgoal was judged done
+
+
+class PlanningAgent:
+    """Acts in an env by planning with a world model (``planner=None``: the proposer acts alone)."""
+
+    def __init__(self, model: Scorer, spec: TaskSpec, planner: Planner | None, horizon: int = 16,
+                 subchunk: int = 8, execute: int = 4, proposer: Proposer | None = None,
+                 proposals: int = 1, seed: int = 0) -> None:
+        if planner is None and proposer is None:
+            raise ValueError("an agent needs a planner, a proposer, or both")
+        if not 1 <= execute <= horizon:
+            raise ValueError(f"execute must be in [1, {horizon}], got {execute}")
+        self.model, self.spec, self.planner, self.proposer = model, spec, planner, proposer
+        self.horizon, self.subchunk, self.execute, self.proposals = horizon, subchunk, execute, proposals
+        self.seed = seed
+        self.reset()
+
+    def reset(self, spec: TaskSpec | None = None, seed: int | None = None) -> None:
+        if spec is not None:
+            self.spec = spec
+        if seed is not None:
+            self.seed = seed
+        self.generator = torch.Generator().manual_seed(self.seed)
+        self.subgoal_index = 0
+        self.steps = 0
+        self.previous: np.ndarray | None = None
+        self.last: PlanResult | None = None
+        self.stats = AgentStats()
+        if self.proposer is not None:
+            self.proposer.reset()
+
+    def _advance_subgoals(self, frame: np.ndarray) -> None:
+        while self.subgoal_index < len(self.spec.subgoals) - 1:
+            goal = self.spec.subgoals[self.subgoal_index]
+            with torch.no_grad():
+                p_now = self.model.prob_yes(frame, None, goal.questions)
+            if not goal.is_done(p_now):
+                break
+            self.subgoal_index += 1
+            self.stats.subgoal_switches.append(self.steps)
+
+    def _shifted_previous(self) -> np.ndarray | None:
+        if self.previous is None:
+            return None
+        rest = self.previous[self.execute:]
+        pad = np.zeros((self.execute, rest.shape[1]), np.float32)  # zero = stand still
+        return np.concatenate([rest, pad])[None]
+
+    def observe(self, frame: np.ndarray, info: dict[str, Any] | None = None) -> None:
+        """Every frame the env returns (the reset frame included), for the proposer's history."""
+        if self.proposer is not None:
+            self.proposer.observe(frame, info or {})
+
+    def act(self, frame: np.ndarray) -> np.ndarray:
+        """The next ``execute`` raw actions for the current ``frame`` (already observed), shape (execute, A)."""
+        proposals = None
+        if self.proposer is not None:
+            proposals = self.proposer.propose(self.proposals, self.generator)
+        if self.planner is None:
+            plan = np.asarray(proposals, np.float32)[0]
+        else:
+            if len(self.spec.subgoals) > 1:
+                self._advance_subgoals(frame)
+            if proposals is None:
+                proposals = self._shifted_previous()
+            value = ValueFunction(self.model, frame, self.spec.subgoals[self.subgoal_index],
+                                  self.horizon, self.subchunk)
+            result = self.planner.plan(value, proposals, self.generator)
+            self.last = result
+            self.stats.plans += 1
+            self.stats.plan_seconds += result.seconds
+            self.stats.model_calls += result.model_calls
+            if result.value_before is not None:
+                self.stats.value_gain.append(result.value - result.value_before)
+            plan = result.actions
+        self.previous = plan
+        self.steps += self.execute
+        return plan[: self.execute]

@@ -1,0 +1,215 @@
+"""Bodies of ``swmctl plan`` and ``swmctl eval``: validation, loading, printing."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import yaml
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from swmctl.errors import SwmctlError
+from swmctl.utils.io import atomic_path
+
+console = Console()
+
+
+def parse_settings(items: Sequence[str] | None) -> dict[str, Any]:
+    """``key=value`` pairs (values read as YAML scalars: 8, 0.1, true) -> dict."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise SwmctlError(f"--set expects key=value, got {item!r}")
+        try:
+            out[key.strip()] = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            raise SwmctlError(f"--set {item!r}: cannot read the value") from None
+    return out
+
+
+def planner_settings(name: str, world: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """The planner's defaults for ``world`` (the paper's gradient settings differ per world) + overrides."""
+    from swmctl.planning.gradient import defaults_for
+
+    base = defaults_for(world) if name == "gradient" else {}
+    return {**base, **overrides}
+
+
+def run_plan(model: Path | None, task: str | None, image: Path | None, planner: str, proposal: Path | None,
+             settings: Sequence[str] | None, out: Path, subgoal: int, horizon: int, subchunk: int, seed: int,
+             json_out: bool) -> None:
+    import torch
+
+    from swmctl.model.commands import load_actions, load_image, resolve_checkpoint
+    from swmctl.model.swm import SemanticWorldModel
+    from swmctl.planning.base import get_planner
+    from swmctl.planning.spec import load_task_spec
+    from swmctl.planning.value import ValueFunction
+
+    if task is None or image is None:
+        raise SwmctlError("usage: swmctl plan --model RUN_DIR --task TASK --image IMG.png [--planner mppi|gradient]")
+    img = load_image(image)
+    prop = load_actions(proposal)
+    overrides = parse_settings(settings)
+    ckpt = resolve_checkpoint(model)
+    m = SemanticWorldModel.load(ckpt)
+    m.network.eval()
+    for p in m.network.parameters():
+        p.requires_grad_(False)
+    spec = load_task_spec(m.world, task)
+    if not 1 <= subgoal <= len(spec.subgoals):
+        raise SwmctlError(f"--subgoal must be in 1..{len(spec.subgoals)} for {task}")
+    if prop is not None and prop.shape != (horizon, m.action_stats.dim):
+        raise SwmctlError(f"--proposal must have shape ({horizon}, {m.action_stats.dim}), got {prop.shape}")
+    pl = get_planner(planner, **planner_settings(planner, m.world, overrides))
+    goal = spec.subgoals[subgoal - 1]
+    value = ValueFunction(m, img, goal, horizon, subchunk)
+    result = pl.plan(value, prop, torch.Generator().manual_seed(seed))
+    with atomic_path(out, suffix=".partial.npy") as tmp:
+        np.save(tmp, result.actions)
+    with torch.no_grad():
+        p_after = value.desired_probs(torch.from_numpy(result.actions)[None])[0, -1].numpy()
+    report = {"task": task, "subgoal": goal.name, "planner": planner, "settings": pl.__dict__,
+              "value_before": result.value_before, "value_after": result.value, "value_max": value.max_value,
+              "model_calls": result.model_calls, "seconds": round(result.seconds, 4), "actions_file": str(out),
+              "actions": result.actions.tolist(),
+              "p_desired_after_plan": {q: float(p) for q, p in zip(goal.questions, p_after)}}
+    if json_out:
+        print(json.dumps(report))
+        return
+    console.print(spec.describe(), highlight=False)
+    np.set_printoptions(precision=4, suppress=True)
+    console.print(f"planned actions ({result.actions.shape[0]} x {result.actions.shape[1]}):\n{result.actions}",
+                  highlight=False)
+    before = "n/a (no proposal)" if result.value_before is None else f"{result.value_before:.4f}"
+    console.print(f"value before {before}, after {result.value:.4f} (max {value.max_value:.2f}); "
+                  f"{result.model_calls} batched model calls in {result.seconds:.3f} s; wrote {out}", highlight=False)
+    for q, p in zip(goal.questions, p_after):
+        console.print(f"  p(desired) after all {horizon} actions = {p:.3f}  {q}", highlight=False)
+
+
+def run_eval(task: str | None, model: Path | None, policy: Path | None, planner: str | None, seeds: str,
+             ood: bool, out: Path | None, workers: int, videos: int, settings: Sequence[str] | None,
+             execute: int, horizon: int, subchunk: int, proposals: int, max_steps: int | None,
+             progress: bool, json_out: bool) -> dict[str, Any]:
+    from swmctl.evaluation.runner import EvalConfig, evaluate
+    from swmctl.model.commands import resolve_checkpoint
+    from swmctl.utils.seeds import parse_seed_spec
+
+    if task is None:
+        raise SwmctlError("swmctl eval needs --task TASK")
+    seed_list = parse_seed_spec(seeds)
+    ckpt = resolve_checkpoint(model) if model is not None else None
+    world = _world_of(ckpt, policy)
+    name = None if planner in (None, "none") else planner
+    if name is not None and ckpt is None:
+        raise SwmctlError("planning needs --model RUN_DIR (or --planner none with --policy)")
+    if name is not None:
+        from swmctl.planning.base import get_planner
+
+        get_planner(name, **planner_settings(name, world, parse_settings(settings)))  # validate early
+    cfg = EvalConfig(world=world, task=task, seeds=tuple(seed_list), model=str(ckpt) if ckpt else None,
+                     policy=str(policy) if policy else None, planner=name,
+                     planner_settings=planner_settings(name, world, parse_settings(settings)) if name else {},
+                     ood=ood, horizon=horizon, subchunk=subchunk, execute=execute, proposals=proposals,
+                     max_steps=max_steps)
+    out = Path(out) if out is not None else Path("eval") / f"{task}{'_ood' if ood else ''}_{name or 'policy'}"
+    bar = Progress(TextColumn("[bold]eval"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+                   TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=Console(stderr=True),
+                   disable=not progress)
+    succ = {"n": 0, "k": 0}
+    t0 = time.perf_counter()
+    with bar:
+        tid = bar.add_task("eval", total=len(seed_list), info="")
+
+        def on_episode(rec: dict[str, Any], done: int, total: int) -> None:
+            succ["n"] += 1
+            succ["k"] += int(rec["success"])
+            bar.update(tid, completed=done, info=f"success {succ['k']}/{succ['n']}  "
+                       f"{(time.perf_counter() - t0) / succ['n']:.1f} s/episode")
+
+        info = evaluate(cfg, out, workers=workers, videos=videos, on_episode=on_episode)
+    if json_out:
+        print(json.dumps(info["aggregated"]))
+    else:
+        print_eval_table([info], title=f"eval -> {out}")
+    return info
+
+
+def _world_of(ckpt: Path | None, policy: Path | None) -> str:
+    for folder in (ckpt, policy):
+        if folder is None:
+            continue
+        for name in ("swm.json", "policy.json", "config.json"):
+            p = Path(folder) / name
+            if p.is_file():
+                try:
+                    world = json.loads(p.read_text()).get("world")
+                except (OSError, ValueError):
+                    world = None
+                if world:
+                    return str(world)
+    if ckpt is None and policy is None:
+        raise SwmctlError("pass --model RUN_DIR (world model) and/or --policy RUN_DIR (base policy)")
+    raise SwmctlError("cannot tell the world (langtable / ogbench) of the given checkpoints")
+
+
+def print_eval_table(infos: Sequence[dict[str, Any]], title: str = "eval") -> None:
+    table = Table(title=title)
+    for col in ("task", "ood", "agent", "success", "95% CI (Wilson)", "episodes", "s/chunk", "s/episode"):
+        table.add_column(col)
+    for info in infos:
+        c, a = info["config"], info["aggregated"]
+        agent = (c["planner"] or "policy") + (" + policy" if c["planner"] and c["policy"] else "")
+        lo, hi = a["ci95"]
+        table.add_row(c["task"], "yes" if c["ood"] else "no", agent, f"{a['pc_success']:.1f}%",
+                      f"[{lo:.1f}, {hi:.1f}]", str(a["episodes"]),
+                      "-" if a["plan_s_per_chunk"] is None else f"{a['plan_s_per_chunk']:.3f}",
+                      "-" if a["eval_ep_s"] is None else f"{a['eval_ep_s']:.1f}")
+    console.print(table)
+    for info in infos:
+        c, a = info["config"], info["aggregated"]
+        lo, hi = a["ci95"]
+        console.print(f"{c['task']}{' (ood)' if c['ood'] else ''}: success {a['successes']}/{a['episodes']} = "
+                      f"{a['pc_success']:.1f}% (95% Wilson interval [{lo:.1f}, {hi:.1f}])", highlight=False, soft_wrap=True)
+
+
+def run_bench_speed(model: Path | None, world: str, task: str | None, repeats: int, json_out: bool) -> dict[str, Any]:
+    from swmctl.model.commands import resolve_checkpoint
+    from swmctl.model.swm import SemanticWorldModel
+    from swmctl.planning.bench import bench_speed, default_model
+
+    if model is not None:
+        m = SemanticWorldModel.load(resolve_checkpoint(model))
+        world = m.world
+    elif world not in ("langtable", "ogbench"):
+        raise SwmctlError(f"unknown world {world!r}: choose langtable or ogbench")
+    task = task or ("reach_blue_cube" if world == "langtable" else "reach_red")
+    if model is None:
+        m = default_model(world, task)
+    res = bench_speed(m, world, task, repeats=repeats)
+    res["model"] = str(model) if model else "untrained default embedded model"
+    res["parameters"] = sum(p.numel() for p in m.network.parameters())
+    if json_out:
+        print(json.dumps(res))
+        return res
+    table = Table(title=f"planning time per action chunk ({world}, {task}, horizon {res['horizon']}, "
+                        f"sub-chunk {res['subchunk']}, {res['threads']} CPU threads, median of {repeats})")
+    for col in ("planner", "settings", "model calls", "median s/chunk", "min", "max", "paper (GPU, 3B) s/chunk"):
+        table.add_column(col)
+    for name, r in res["planners"].items():
+        table.add_row(name, ", ".join(f"{k}={v}" for k, v in r["settings"].items()), str(r["model_calls"]),
+                      f"{r['median_s']:.3f}", f"{r['min_s']:.3f}", f"{r['max_s']:.3f}", f"{r['paper_gpu_s']:.2f}")
+    console.print(table)
+    sc = res["scoring"]
+    console.print(f"scoring {sc['rows']} (candidate, prefix, question) rows: one batched call {sc['batched_s'] * 1e3:.1f} ms, "
+                  f"one call per row {sc['naive_s'] * 1e3:.1f} ms -> {sc['speedup']:.1f}x faster batched "
+                  f"(max |difference| {sc['max_abs_diff']:.1e}); model {res['parameters'] / 1e6:.2f} M parameters",
+                  highlight=False)
+    return res

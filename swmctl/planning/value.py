@@ -1,0 +1,85 @@
+"""The planning value V^{T,c}: weighted desired-answer probabilities summed over action prefixes.
+
+For a subgoal with questions Q_q, desired answers A*_q and weights W_q, and a candidate action
+sequence a_{1:T}::
+
+    V(a) = sum_{j in {c, 2c, ..., T}} sum_q W_q * p(A*_q | S, a_{1:j}, Q_q)
+
+Summing over prefixes of c actions rewards reaching the goal early. The image is encoded once
+when the value is built; every call scores all candidates x prefixes x questions in ONE batched
+forward pass of the world model (``calls`` counts them), so a plan of I iterations costs I
+forward passes (plus one image encoding).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, Sequence
+
+import numpy as np
+import torch
+
+from swmctl.errors import SwmctlError
+from swmctl.planning.spec import Subgoal
+
+
+class Scorer(Protocol):
+    """What the value needs from a world model (SemanticWorldModel satisfies it)."""
+
+    action_stats: object
+
+    def encode_image(self, image: np.ndarray) -> torch.Tensor: ...
+
+    def score(self, image: np.ndarray | None, candidates: torch.Tensor, questions: Sequence[str],
+              prefix_lengths: Sequence[int] | None = None,
+              image_features: torch.Tensor | None = None) -> torch.Tensor: ...
+
+
+def prefix_lengths(horizon: int, subchunk: int) -> list[int]:
+    """c, 2c, ..., and always the full horizon: the prefixes the value sums over."""
+    if horizon < 1 or subchunk < 1:
+        raise SwmctlError(f"horizon and sub-chunk must be >= 1, got {horizon} and {subchunk}")
+    out = list(range(subchunk, horizon + 1, subchunk))
+    if not out or out[-1] != horizon:
+        out.append(horizon)
+    return out
+
+
+class ValueFunction:
+    """V^{T,c} of one subgoal at one image; differentiable w.r.t. the candidate actions."""
+
+    def __init__(self, model: Scorer, image: np.ndarray, subgoal: Subgoal, horizon: int = 16,
+                 subchunk: int = 8) -> None:
+        self.model, self.subgoal = model, subgoal
+        self.horizon, self.subchunk = int(horizon), int(subchunk)
+        self.prefixes = prefix_lengths(self.horizon, self.subchunk)
+        with torch.no_grad():
+            self.features = model.encode_image(image)  # once per plan
+        stats = model.action_stats
+        self.low = torch.tensor(stats.low, dtype=torch.float32)
+        self.high = torch.tensor(stats.high, dtype=torch.float32)
+        self.action_dim = len(stats.low)
+        self._desired = torch.from_numpy(subgoal.desired)
+        self._weights = torch.from_numpy(subgoal.weights)
+        self.calls = 0
+
+    @property
+    def max_value(self) -> float:
+        """V when every desired answer has probability 1 (the value's scale)."""
+        return float(self._weights.sum()) * len(self.prefixes)
+
+    def desired_probs(self, actions: torch.Tensor) -> torch.Tensor:
+        """p(desired answer) for (N, T, A) raw actions: (N, P, Q), one batched model call."""
+        if actions.ndim != 3 or actions.shape[1:] != (self.horizon, self.action_dim):
+            raise SwmctlError(f"candidates must have shape (N, {self.horizon}, {self.action_dim}), "
+                              f"got {tuple(actions.shape)}")
+        self.calls += 1
+        p = self.model.score(None, actions, self.subgoal.questions, self.prefixes, image_features=self.features)
+        return torch.where(self._desired, p, 1.0 - p)
+
+    def __call__(self, actions: torch.Tensor) -> torch.Tensor:
+        """V of each of the (N, T, A) raw candidates: (N,)."""
+        return (self.desired_probs(actions) * self._weights).sum(dim=(1, 2))
+
+    def clamp(self, actions: torch.Tensor) -> torch.Tensor:
+        """Actions clipped to the model's action bounds (the env's)."""
+        return torch.max(torch.min(actions, self.high), self.low)

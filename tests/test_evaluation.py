@@ -1,0 +1,150 @@
+"""Closed-loop evaluation: eval_info.json, resume, videos, intervals, and the plan/eval commands."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from swmctl.errors import SwmctlError
+from swmctl.evaluation import EvalConfig, evaluate, wilson_interval
+from swmctl.model.actions import ActionStats
+from swmctl.model.swm import SemanticWorldModel
+from swmctl.planning.spec import load_task_spec, spec_questions
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory):
+    torch.manual_seed(0)
+    qs = list(spec_questions(load_task_spec("langtable", "reach_blue_cube")))
+    m = SemanticWorldModel.build(qs, ActionStats.from_bounds(-0.03, 0.03, dim=2), "langtable", (180, 320),
+                                 image_size=(90, 160), max_actions=16, d_model=32, conv_channels=32, head_hidden=64)
+    path = tmp_path_factory.mktemp("swm") / "ck"
+    m.save(path, {"note": "untrained, for tests"})
+    return path
+
+
+@pytest.fixture(scope="module")
+def frame_png(tmp_path_factory):
+    from swmctl.envs.langtable.env import LangTableEnv
+
+    frame, _ = LangTableEnv(task="reach_blue_cube").reset(seed=6000)
+    path = tmp_path_factory.mktemp("img") / "frame.png"
+    Image.fromarray(frame).save(path)
+    return path
+
+
+def test_wilson_interval():
+    lo, hi = wilson_interval(25, 50)
+    assert lo == pytest.approx(0.3664, abs=1e-3) and hi == pytest.approx(0.6336, abs=1e-3)
+    assert wilson_interval(0, 50)[0] == 0.0 and wilson_interval(50, 50)[1] == pytest.approx(1.0)
+    assert 0 < wilson_interval(0, 50)[1] < 0.08
+
+
+def _cfg(model, seeds=(6000, 6001), **kw):
+    base = dict(world="langtable", task="reach_blue_cube", seeds=tuple(seeds), model=model and str(model), planner="mppi",
+                planner_settings={"iterations": 1, "samples": 4, "elites": 2}, max_steps=8)
+    return EvalConfig(**{**base, **kw})
+
+
+def test_evaluate_writes_info_videos_and_resumes(tiny_model, tmp_path):
+    out = tmp_path / "ev"
+    seen = []
+    info = evaluate(_cfg(tiny_model), out, videos=1, on_episode=lambda r, d, n: seen.append(r["seed"]))
+    assert sorted(seen) == [6000, 6001]
+    saved = json.loads((out / "eval_info.json").read_text())
+    assert saved["aggregated"]["episodes"] == 2 and saved["aggregated"]["interval"] == "wilson"
+    for rec in saved["per_episode"]:
+        assert rec["steps"] <= 8 and isinstance(rec["success"], bool)
+        assert rec["plans"] == -(-rec["steps"] // 4)  # replanned every 4 executed actions
+    assert (out / "videos" / "seed_6000.mp4").stat().st_size > 1000
+    assert not (out / "videos" / "seed_6001.mp4").exists()
+    # resume: the finished episodes are skipped, one new seed is run
+    seen.clear()
+    info2 = evaluate(_cfg(tiny_model, seeds=(6000, 6001, 6002)), out, on_episode=lambda r, d, n: seen.append(r["seed"]))
+    assert seen == [6002] and info2["aggregated"]["episodes"] == 3
+    assert info2["per_episode"][:2] == info["per_episode"]
+    with pytest.raises(SwmctlError, match="other settings"):
+        evaluate(_cfg(tiny_model, planner="gradient", planner_settings={}), out)
+
+
+def test_evaluate_in_two_worker_processes_matches_one(tiny_model, tmp_path):
+    one = evaluate(_cfg(tiny_model), tmp_path / "one")
+    two = evaluate(_cfg(tiny_model), tmp_path / "two", workers=2)
+    strip = lambda info: [(r["seed"], r["success"], r["steps"]) for r in info["per_episode"]]  # noqa: E731
+    assert strip(one) == strip(two)
+
+
+def test_bad_eval_configs(tiny_model, tmp_path):
+    with pytest.raises(SwmctlError, match="world model"):
+        evaluate(_cfg(None), tmp_path / "a")
+    with pytest.raises(SwmctlError):
+        evaluate(_cfg(tiny_model, task="push_purple_cube_to_red_moon"), tmp_path / "b")  # OOD block, no --ood
+
+
+def swmctl(*args, timeout=180):
+    return subprocess.run([sys.executable, "-m", "swmctl", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_plan_command_writes_actions_and_reports_values(tiny_model, frame_png, tmp_path):
+    out = tmp_path / "plan.npy"
+    r = swmctl("plan", "--model", tiny_model, "--task", "reach_blue_cube", "--image", frame_png, "--out", out,
+               "--set", "iterations=2", "--json")
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    acts = np.load(out)
+    assert acts.shape == (16, 2) and np.abs(acts).max() <= 0.03 + 1e-7
+    assert rep["model_calls"] == 3 and rep["value_after"] <= rep["value_max"]
+    np.save(tmp_path / "prop.npy", acts)
+    r = swmctl("plan", "--model", tiny_model, "--task", "reach_blue_cube", "--image", frame_png, "--out", out,
+               "--planner", "gradient", "--proposal", tmp_path / "prop.npy", "--set", "iterations=2")
+    assert r.returncode == 0, r.stderr
+    assert "value before" in r.stdout and "after" in r.stdout
+
+
+@pytest.mark.parametrize("case, message", [
+    ("small_image", "image is"), ("proposal_shape", "--proposal must have shape"), ("proposal_nan", "NaN"),
+    ("separate", "draws its avoid blocks"), ("setting", "--set expects key=value"), ("no_model", "no such model"),
+])
+def test_plan_command_bad_input_is_one_line_exit_2(tiny_model, frame_png, tmp_path, case, message):
+    args = ["plan", "--model", tiny_model, "--task", "reach_blue_cube", "--image", frame_png,
+            "--out", tmp_path / "p.npy", "--planner", "gradient"]
+    if case == "small_image":
+        Image.new("RGB", (64, 64)).save(tmp_path / "small.png")
+        args[args.index(frame_png)] = tmp_path / "small.png"
+    elif case == "proposal_shape":
+        np.save(tmp_path / "bad.npy", np.zeros((4, 2), np.float32))
+        args += ["--proposal", tmp_path / "bad.npy"]
+    elif case == "proposal_nan":
+        np.save(tmp_path / "bad.npy", np.full((16, 2), np.nan, np.float32))
+        args += ["--proposal", tmp_path / "bad.npy"]
+    elif case == "separate":
+        args[args.index("reach_blue_cube")] = "separate_green_star"
+    elif case == "setting":
+        args += ["--set", "iterations"]
+    elif case == "no_model":
+        args[args.index(tiny_model)] = tmp_path / "nothing"
+    r = swmctl(*args)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and message in lines[0], r.stderr
+
+
+def test_eval_command_prints_a_table_and_json(tiny_model, tmp_path):
+    out = tmp_path / "ev"
+    r = swmctl("eval", "--task", "reach_blue_cube", "--model", tiny_model, "--seeds", "6000", "--max-steps", "4",
+               "--set", "iterations=1", "--set", "samples=4", "--set", "elites=2", "--out", out, "--videos", "0",
+               "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert "Wilson" in r.stdout and "reach_blue_cube" in r.stdout
+    r = swmctl("eval", "--task", "reach_blue_cube", "--model", tiny_model, "--seeds", "6000", "--max-steps", "4",
+               "--set", "iterations=1", "--set", "samples=4", "--set", "elites=2", "--out", out, "--videos", "0",
+               "--no-progress", "--json")
+    agg = json.loads(r.stdout)
+    assert agg["episodes"] == 1 and agg["interval"] == "wilson"
+    r = swmctl("eval", "--task", "reach_blue_cube", "--model", tiny_model, "--seeds", "9-3", "--out", out)
+    assert r.returncode == 2 and "seed" in r.stderr

@@ -1,0 +1,199 @@
+"""Planning: the value V^{T,c}, MPPI and gradient planners, the closed-loop agent, on a stub world
+model whose probabilities are known in closed form."""
+
+import numpy as np
+import pytest
+import torch
+
+from swmctl.errors import SwmctlError
+from swmctl.model.actions import ActionStats
+from swmctl.planning import ValueFunction, get_planner, planner_names
+from swmctl.planning.agent import PlanningAgent
+from swmctl.planning.spec import Subgoal, TaskSpec, Term
+from swmctl.planning.value import prefix_lengths
+
+RIGHT = "Did the robotic peg move to the right?"
+LEFT = "Did the robotic peg move to the left?"
+DONE = "Is the first job done?"
+
+
+class StubModel:
+    """p(yes | RIGHT) = sigmoid(k * mean dx over the prefix / limit); LEFT is its opposite.
+
+    DONE answers (at zero horizon) whatever ``done_now`` says. So the value is known exactly and
+    rises with rightward actions; the best plan pushes every dx to the upper bound.
+    """
+
+    def __init__(self, k: float = 4.0):
+        self.action_stats = ActionStats.from_bounds(-0.03, 0.03, dim=2)
+        self.k = k
+        self.calls = 0
+        self.done_now = False
+
+    def encode_image(self, image):
+        return torch.zeros(1, 4)
+
+    def _p_right(self, a, plen):
+        steps = torch.arange(a.shape[1])
+        mask = (steps[None] < plen).float()
+        mean_dx = (a[..., 0] * mask).sum(1) / max(plen, 1)
+        return torch.sigmoid(self.k * mean_dx / 0.03)
+
+    def score(self, image, candidates, questions, prefix_lengths=None, image_features=None):
+        self.calls += 1
+        a = torch.as_tensor(candidates, dtype=torch.float32)
+        prefixes = prefix_lengths or [a.shape[1]]
+        out = []
+        for plen in prefixes:
+            pr = self._p_right(a, plen)
+            cols = []
+            for q in questions:
+                if q == RIGHT:
+                    cols.append(pr)
+                elif q == LEFT:
+                    cols.append(1 - pr)
+                else:
+                    cols.append(torch.full_like(pr, 0.99 if self.done_now else 0.01))
+            out.append(torch.stack(cols, -1))
+        return torch.stack(out, 1)
+
+    def prob_yes(self, image, actions, questions):
+        return self.score(None, torch.zeros(1, 1, 2), questions, [0])[0, 0].numpy()
+
+
+IMAGE = np.zeros((180, 320, 3), np.uint8)
+GO_RIGHT = Subgoal("go right", (Term(RIGHT, True, 0.8, done=True), Term(LEFT, False, 0.2)))
+
+
+def value_fn(model=None, goal=GO_RIGHT):
+    return ValueFunction(model or StubModel(), IMAGE, goal, horizon=16, subchunk=8)
+
+
+def test_prefixes_are_multiples_of_the_subchunk_and_the_horizon():
+    assert prefix_lengths(16, 8) == [8, 16]
+    assert prefix_lengths(16, 5) == [5, 10, 15, 16]
+    with pytest.raises(SwmctlError):
+        prefix_lengths(0, 8)
+
+
+def test_value_is_the_weighted_desired_probability_summed_over_prefixes():
+    model = StubModel()
+    v = value_fn(model)
+    a = torch.zeros(3, 16, 2)
+    a[0, :, 0] = 0.03  # right all the way
+    a[1, :8, 0] = 0.03  # right, then stand still
+    a[2, :, 0] = -0.03
+    got = v(a)
+    expect = []
+    for n in range(3):
+        total = 0.0
+        for plen in (8, 16):
+            pr = float(model._p_right(a[n:n + 1], plen)[0])
+            total += 0.8 * pr + 0.2 * pr  # p(no | LEFT) = 1 - (1 - pr)
+        expect.append(total)
+    assert torch.allclose(got, torch.tensor(expect), atol=1e-6)
+    assert got[0] > got[1] > got[2]
+    assert v.max_value == pytest.approx(2.0)
+    assert v.calls == 1  # one batched call for all candidates, prefixes and questions
+
+
+@pytest.mark.parametrize("name", ["mppi", "gradient"])
+def test_planners_move_toward_the_better_actions(name):
+    v = value_fn()
+    zeros = np.zeros((16, 2), np.float32)
+    settings = {"lr": 0.2, "iterations": 20} if name == "gradient" else {}
+    res = get_planner(name, **settings).plan(v, zeros if name == "gradient" else None,
+                                             torch.Generator().manual_seed(0))
+    v_zero = float(v(torch.zeros(1, 16, 2))[0])
+    assert res.value > v_zero + 0.2
+    assert res.actions[:, 0].mean() > 0.01  # pushed right
+    assert res.history == sorted(res.history)  # the best value never drops
+    if name == "gradient":
+        assert res.value_before == pytest.approx(v_zero, abs=1e-6)
+
+
+@pytest.mark.parametrize("name, settings", [("mppi", {"init_std": 1.0, "std_max": 1.0}),
+                                            ("gradient", {"lr": 5.0, "clip": 100.0})])
+def test_plans_stay_inside_the_action_bounds(name, settings):
+    v = value_fn(StubModel(k=50.0))
+    wild = np.full((16, 2), 0.029, np.float32)
+    res = get_planner(name, **settings).plan(v, wild, torch.Generator().manual_seed(1))
+    assert res.actions.shape == (16, 2)
+    assert np.all(res.actions <= 0.03 + 1e-7) and np.all(res.actions >= -0.03 - 1e-7)
+
+
+def test_proposals_outside_the_bounds_are_clamped_and_bad_ones_rejected():
+    v = value_fn()
+    res = get_planner("gradient").plan(v, np.full((16, 2), 5.0, np.float32))
+    assert np.abs(res.actions).max() <= 0.03 + 1e-7
+    with pytest.raises(SwmctlError, match="shape"):
+        get_planner("gradient").plan(v, np.zeros((15, 2), np.float32))
+    with pytest.raises(SwmctlError, match="NaN"):
+        get_planner("gradient").plan(v, np.full((16, 2), np.nan, np.float32))
+
+
+def test_mppi_is_deterministic_by_seed():
+    def run(seed):
+        return get_planner("mppi").plan(value_fn(), None, torch.Generator().manual_seed(seed)).actions
+
+    assert np.array_equal(run(3), run(3))
+    assert not np.array_equal(run(3), run(4))
+
+
+def test_planner_costs_are_counted_and_documented():
+    v = value_fn()
+    res = get_planner("mppi", iterations=8, samples=16).plan(v)
+    assert res.model_calls == 9  # 8 iterations + the final mean
+    res = get_planner("gradient", iterations=10).plan(v, np.zeros((16, 2), np.float32))
+    assert res.model_calls == 12  # the proposal, 10 steps, the last step scored
+
+
+def test_unknown_planner_and_bad_settings_are_one_line_errors():
+    assert {"mppi", "gradient"} <= set(planner_names())
+    with pytest.raises(SwmctlError, match="unknown planner"):
+        get_planner("cem")
+    with pytest.raises(SwmctlError, match="unexpected keyword"):
+        get_planner("mppi", bogus=1)
+    with pytest.raises(SwmctlError, match="elites"):
+        get_planner("mppi", samples=4, elites=8)
+
+
+def test_agent_executes_a_few_actions_and_advances_subgoals_on_zero_horizon_answers():
+    model = StubModel()
+    first = Subgoal("first", (Term(DONE, True, 1.0, done=True),))
+    spec = TaskSpec("two_steps", "langtable", (first, GO_RIGHT))
+    agent = PlanningAgent(model, spec, get_planner("mppi", iterations=2), horizon=16, subchunk=8, execute=4)
+    agent.observe(IMAGE)
+    chunk = agent.act(IMAGE)
+    assert chunk.shape == (4, 2) and agent.subgoal_index == 0
+    model.done_now = True
+    agent.act(IMAGE)
+    assert agent.subgoal_index == 1 and agent.stats.subgoal_switches == [4]
+    assert agent.last is not None and agent.last.actions[:, 0].mean() > 0  # now planning to go right
+    agent.reset(seed=0)
+    assert agent.subgoal_index == 0 and agent.stats.plans == 0
+
+
+class FixedProposer:
+    def __init__(self):
+        self.seen = 0
+
+    def reset(self):
+        self.seen = 0
+
+    def observe(self, frame, info):
+        self.seen += 1
+
+    def propose(self, n, generator):
+        return np.full((n, 16, 2), -0.01, np.float32)
+
+
+def test_agent_with_a_proposer_refines_it_and_alone_executes_it():
+    prop = FixedProposer()
+    agent = PlanningAgent(StubModel(), TaskSpec("t", "langtable", (GO_RIGHT,)),
+                          get_planner("gradient", lr=0.2, iterations=10), proposer=prop)
+    agent.observe(IMAGE)
+    agent.act(IMAGE)
+    assert prop.seen == 1 and agent.stats.value_gain[0] > 0
+    alone = PlanningAgent(None, TaskSpec("t", "langtable", (GO_RIGHT,)), None, proposer=FixedProposer())
+    assert np.allclose(alone.act(IMAGE), -0.01)
