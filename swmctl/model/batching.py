@@ -8,7 +8,7 @@ drawn with the dataset's balancing weights (every family x answer cell equally l
 from __future__ import annotations
 
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import torch
@@ -67,6 +67,12 @@ class Batch:
     target_now: torch.Tensor  # (Q, R + 1, 2)
     target_future: torch.Tensor  # (Q, R + 1, 2)
     target_mask: torch.Tensor  # (Q, R + 1) bool
+
+    def to(self, device: torch.device | str) -> "Batch":
+        """The batch with its tensors on ``device`` (the network's, e.g. a GPU under accelerate)."""
+        moved = {f.name: getattr(self, f.name).to(device) for f in fields(self)
+                 if isinstance(getattr(self, f.name), torch.Tensor)}
+        return replace(self, **moved)
 
 
 class EpisodeCache:

@@ -81,11 +81,11 @@ def evaluate(model: SemanticWorldModel, ds: SaqaDataset, max_rows: int = 4096, s
     model.network.eval()
     p_all, y_all, f_all, h_all = [], [], [], []
     for i in range(0, len(groups), 64):
-        b = batcher.make_batch(groups[i:i + 64])
+        b = batcher.make_batch(groups[i:i + 64]).to(model.device)
         out = model.network(model.network.encode_image(b.pixel_values), b.image_index, b.input_ids,
                             b.attention_mask, b.actions, b.action_mask)
-        p_all.append(out["logits"].softmax(-1)[:, 1].numpy())
-        y_all.append(b.labels.numpy().astype(bool))
+        p_all.append(out["logits"].softmax(-1)[:, 1].float().cpu().numpy())
+        y_all.append(b.labels.cpu().numpy().astype(bool))
         f_all.extend(b.families)
-        h_all.append(b.horizons.numpy())
+        h_all.append(b.horizons.cpu().numpy())
     return report(np.concatenate(p_all), np.concatenate(y_all), np.array(f_all, dtype=object), np.concatenate(h_all))

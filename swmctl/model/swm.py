@@ -140,7 +140,7 @@ class SemanticWorldModel:
             raise SwmctlError(f"image is {images.shape[1]}x{images.shape[2]}, the model expects "
                               f"{self.source_image_size[0]}x{self.source_image_size[1]} ({self.world} camera frames)")
         small = resize_frames(images, tuple(self.config.image_size))
-        return torch.from_numpy(np.ascontiguousarray(small)).permute(0, 3, 1, 2).float() / 255.0
+        return torch.from_numpy(np.ascontiguousarray(small)).permute(0, 3, 1, 2).float().to(self.device) / 255.0
 
     def tokenize(self, questions: Sequence[str]) -> tuple[torch.Tensor, torch.Tensor]:
         if not questions or any(not isinstance(q, str) or not q.strip() for q in questions):
@@ -179,6 +179,10 @@ class SemanticWorldModel:
         acc = (out["logits"].argmax(-1) == batch.labels).float().mean()
         return ce + aux_weight * aux, {"ce": ce.item(), "aux": aux.item(), "acc": acc.item()}
 
+    @property
+    def device(self) -> torch.device:
+        return next(self.network.parameters()).device
+
     def encode_image(self, image: np.ndarray) -> torch.Tensor:
         """Image features to pass to ``score(image_features=...)`` so a planner encodes each frame once."""
         return self.network.encode_image(self.preprocess(image))
@@ -192,27 +196,30 @@ class SemanticWorldModel:
         ``prefix_lengths`` defaults to [T]. One image encoding (skipped when ``image_features``
         from ``encode_image`` are given) and one batched forward pass.
         """
+        dev = self.device
         cand = torch.as_tensor(candidates, dtype=torch.float32)
         self.check_actions(cand)
+        cand = cand.to(dev)  # differentiable: gradients still reach CPU candidates
         n, t, _ = cand.shape
         prefixes = list(prefix_lengths) if prefix_lengths is not None else [t]
         if any(not 0 <= p <= t for p in prefixes):
             raise SwmctlError(f"prefix lengths must be in [0, {t}], got {prefixes}")
         feats = self.encode_image(image) if image_features is None else image_features
         ids, am = self.tokenize(questions)
+        ids, am = ids.to(dev), am.to(dev)
         nq, npre = len(questions), len(prefixes)
         # rows ordered (candidate, prefix, question)
         acts = self.action_stats.normalize(cand)
         adim = self.action_stats.dim
         acts = acts[:, None, None].expand(n, npre, nq, t, adim).reshape(n * npre * nq, t, adim)
-        steps = torch.arange(t)
-        plen = torch.as_tensor(prefixes)[None, :, None].expand(n, npre, nq).reshape(-1)
+        steps = torch.arange(t, device=dev)
+        plen = torch.as_tensor(prefixes, device=dev)[None, :, None].expand(n, npre, nq).reshape(-1)
         amask = steps[None] < plen[:, None]
         acts = acts * amask[..., None]
         length = ids.shape[1]
         ids = ids[None, None].expand(n, npre, nq, length).reshape(n * npre * nq, length)
         am = am[None, None].expand(n, npre, nq, length).reshape(n * npre * nq, length)
-        img_idx = torch.zeros(len(ids), dtype=torch.long)
+        img_idx = torch.zeros(len(ids), dtype=torch.long, device=dev)
         logits = self.network(feats, img_idx, ids, am, acts, amask)["logits"]
         return logits.softmax(-1)[:, 1].view(n, npre, nq)
 
@@ -223,7 +230,7 @@ class SemanticWorldModel:
         if a.ndim != 2:
             raise SwmctlError(f"actions must have shape (T, {self.action_stats.dim}), got {a.shape}")
         self.network.eval()
-        return self.score(image, torch.from_numpy(a)[None], questions)[0, 0].numpy()
+        return self.score(image, torch.from_numpy(a)[None], questions)[0, 0].float().cpu().numpy()
 
 
 def model_card(model: SemanticWorldModel, info: dict[str, Any]) -> str:

@@ -169,7 +169,7 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
     seen = 0
     record: dict[str, Any] = {}
     while step < cfg.max_steps and elapsed0 + (time.perf_counter() - t0) < cfg.max_minutes * 60:
-        batch = batcher.next()
+        batch = batcher.next().to(acc.device)
         lr = cfg.lr * lr_factor(cfg, step, elapsed0 + time.perf_counter() - t0)
         for group in opt.param_groups:
             group["lr"] = lr

@@ -74,6 +74,7 @@ class ValueFunction:
                               f"got {tuple(actions.shape)}")
         self.calls += 1
         p = self.model.score(None, actions, self.subgoal.questions, self.prefixes, image_features=self.features)
+        p = p.to(self._weights.device)  # a GPU model's answers come back to the planner's device
         return torch.where(self._desired, p, 1.0 - p)
 
     def __call__(self, actions: torch.Tensor) -> torch.Tensor:
