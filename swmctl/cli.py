@@ -14,7 +14,7 @@ import typer
 from typer._click.exceptions import ClickException  # typer vendors click; its own classes are raised
 from rich.console import Console
 
-from swmctl.errors import NotAvailableYet, SwmctlError
+from swmctl.errors import SwmctlError
 
 app = typer.Typer(
     name="swmctl",
@@ -25,10 +25,6 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 console = Console(stderr=True)
-
-
-def _not_yet(command: str) -> None:
-    raise NotAvailableYet(f"'swmctl {command}' is not available yet in this version of swmctl")
 
 
 # --- collect -----------------------------------------------------------------------------------
@@ -115,7 +111,10 @@ def make_saqa(
 @app.command()
 def train(
     saqa: Optional[Path] = typer.Option(None, help="SAQA dataset folder made by 'swmctl make-saqa' (world model)."),
-    data: Optional[Path] = typer.Option(None, help="Collection folder (policies)."),
+    data: Optional[list[Path]] = typer.Option(None, help="Collection folder(s) made by 'swmctl collect' "
+                                              "(--kind policy; repeatable)."),
+    task: Optional[str] = typer.Option(None, help="Task whose successful episodes train the policy "
+                                       "(--kind policy), e.g. push_red_moon_to_blue_cube."),
     out: Optional[Path] = typer.Option(None, help="Run folder: best/ and last/ checkpoints, trainer_state.pt, "
                                        "log.jsonl. Re-running the same command resumes it."),
     kind: str = typer.Option("swm", help="swm (world model) | policy (diffusion base policy)."),
@@ -131,7 +130,7 @@ def train(
     model: Optional[Path] = typer.Option(None, help="Trained run folder (with --eval-only)."),
     json_out: bool = typer.Option(False, "--json", help="With --eval-only: print JSON."),
 ) -> None:
-    """Train the Semantic World Model (default) or a base policy.
+    """Train the Semantic World Model (default) or a base diffusion policy (--kind policy --data DIR --task TASK).
 
     Multi-GPU: accelerate launch -m swmctl train ...; CPU processes: torchrun --nproc_per_node 2 -m swmctl train ...
     """
@@ -140,7 +139,10 @@ def train(
     if kind not in ("swm", "policy"):
         raise SwmctlError(f"--kind must be swm or policy, got {kind!r}")
     if kind == "policy":
-        _not_yet("train --kind policy")
+        from swmctl.policies.commands import run_train_policy
+
+        run_train_policy(data, task, out, config, max_minutes, max_steps, seed, progress=True, resume=True)
+        return
     if eval_only:
         commands.run_eval_only(model, saqa, json_out)
         return

@@ -64,7 +64,7 @@ def test_eval_only_reports_per_family(run):
     (lambda d: ("train", "--saqa", d / "saqa", "--out", d / "x", "--base-model", d), "config.json missing"),
     (lambda d: ("train", "--saqa", d / "nope", "--out", d / "x"), "no such SAQA"),
     (lambda d: ("train", "--saqa", d / "saqa", "--out", d / "x", "--max-minutes", "0"), "max_minutes"),
-    (lambda d: ("train", "--kind", "policy", "--data", d, "--out", d / "x"), "not available yet"),
+    (lambda d: ("train", "--kind", "policy", "--data", d, "--out", d / "x"), "needs --task"),
     (lambda d: ("train", "--kind", "dance"), "--kind must be"),
 ])
 def test_bad_input_is_one_line_exit_2(run, make, msg):

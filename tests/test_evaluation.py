@@ -148,3 +148,20 @@ def test_eval_command_prints_a_table_and_json(tiny_model, tmp_path):
     assert agg["episodes"] == 1 and agg["interval"] == "wilson"
     r = swmctl("eval", "--task", "reach_blue_cube", "--model", tiny_model, "--seeds", "9-3", "--out", out)
     assert r.returncode == 2 and "seed" in r.stderr
+
+
+def test_base_policy_alone_and_refined_by_gradient_planning(tiny_model, tmp_path):
+    from test_policy_diffusion import TASK, tiny_policy
+
+    tiny_policy().save(tmp_path / "policy")
+    alone = evaluate(_cfg(None, task=TASK, planner=None, planner_settings={}, policy=str(tmp_path / "policy")),
+                     tmp_path / "alone")
+    rec = alone["per_episode"][0]
+    assert rec["plans"] == 0 and rec["steps"] == 8
+    refined = evaluate(_cfg(tiny_model, task=TASK, planner="gradient", planner_settings={"iterations": 2},
+                            policy=str(tmp_path / "policy")), tmp_path / "refined")
+    rec = refined["per_episode"][0]
+    assert rec["plans"] == 2 and rec["mean_value_gain"] is not None and rec["mean_value_gain"] >= 0
+    with pytest.raises(SwmctlError, match="no such policy"):
+        evaluate(_cfg(None, task=TASK, planner=None, planner_settings={}, policy=str(tmp_path / "nope")),
+                 tmp_path / "x")

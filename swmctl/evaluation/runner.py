@@ -230,6 +230,8 @@ def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
             for job in jobs:
                 finished(_worker_run(job))
         else:
+            # load everything once here first: a pool whose initializer fails respawns workers forever
+            build_agent(cfg)
             pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init, initargs=(asdict(cfg), threads))
             for rec in pool.imap_unordered(_worker_run, jobs):
                 finished(rec)

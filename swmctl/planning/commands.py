@@ -106,6 +106,10 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
         raise SwmctlError("swmctl eval needs --task TASK")
     seed_list = parse_seed_spec(seeds)
     ckpt = resolve_checkpoint(model) if model is not None else None
+    if policy is not None:
+        from swmctl.policies.proposer import resolve_policy_checkpoint
+
+        policy = resolve_policy_checkpoint(policy)
     world = _world_of(ckpt, policy)
     name = None if planner in (None, "none") else planner
     if name is not None and ckpt is None:

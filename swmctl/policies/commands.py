@@ -1,0 +1,42 @@
+"""Body of ``swmctl train --kind policy``: validation, the training run, a one-line summary."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+from rich.console import Console
+
+from swmctl.errors import SwmctlError
+
+
+def run_train_policy(data: Sequence[str | os.PathLike] | str | os.PathLike | None, task: str | None,
+                     out: str | os.PathLike | None, config: str | os.PathLike | None = None,
+                     max_minutes: float | None = None, max_steps: int | None = None, seed: int | None = None,
+                     progress: bool = True, resume: bool = True) -> dict[str, Any]:
+    """Train (or resume) the base diffusion policy of ``task`` on the collection folder(s) ``data``
+    into the run folder ``out``; ``config`` is a YAML file of :class:`PolicyTrainConfig` options,
+    and the other options override it when not None. Prints one summary line; returns the
+    summary dict of :func:`swmctl.policies.train.train_policy`."""
+    from swmctl.policies.config import PolicyTrainConfig
+    from swmctl.policies.train import train_policy
+
+    if data is None or (not isinstance(data, (str, os.PathLike)) and len(data) == 0):
+        raise SwmctlError("swmctl train --kind policy needs --data DATA_DIR (a folder made by 'swmctl collect')")
+    if not task:
+        raise SwmctlError("swmctl train --kind policy needs --task TASK (e.g. push_red_moon_to_blue_cube)")
+    if out is None:
+        raise SwmctlError("swmctl train --kind policy needs --out RUN_DIR")
+    dirs = [data] if isinstance(data, (str, os.PathLike)) else list(data)
+    for d in dirs:
+        if not Path(d).is_dir():
+            raise SwmctlError(f"no such collection folder: {d}")
+    cfg = PolicyTrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
+    summary = train_policy(dirs, task, out, cfg, progress=progress, resume=resume)
+    best = summary["best_val_loss"]
+    state = "stopped (resume by re-running)" if summary["interrupted"] else "trained"
+    Console().print(f"{state} to step {summary['step']} in {summary['elapsed_s']:.0f} s "
+                    f"({summary['samples_per_s']:.0f} samples/s, {summary['episodes']} episodes); "
+                    f"held-out loss {'n/a' if best is None else f'{best:.4f}'}; checkpoints in {out}/best and {out}/last")
+    return summary

@@ -1,0 +1,52 @@
+"""A trained base policy as the planners' proposer (``swmctl.planning.agent.Proposer``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from swmctl.errors import SwmctlError
+
+
+class PolicyProposer:
+    """Wraps a :class:`~swmctl.policies.diffusion.ClosedLoopPolicy`: sees every frame, proposes chunks."""
+
+    def __init__(self, policy: Any, horizon: int) -> None:
+        from swmctl.policies.diffusion import ClosedLoopPolicy
+
+        if policy.config.horizon < horizon:
+            raise SwmctlError(f"the base policy proposes {policy.config.horizon} actions, the planner needs {horizon}")
+        self.policy, self.horizon = policy, int(horizon)
+        self.loop = ClosedLoopPolicy(policy)
+
+    def reset(self) -> None:
+        self.loop.reset()
+
+    def observe(self, frame: np.ndarray, info: dict[str, Any]) -> None:
+        self.loop.observe(frame, info if self.policy.config.state_dim else None)
+
+    def propose(self, n: int, generator: torch.Generator) -> np.ndarray:
+        return self.loop.propose(n=n, generator=generator)[:, : self.horizon]
+
+
+def resolve_policy_checkpoint(path: str | Path) -> Path:
+    """A policy run folder (its ``best/``) or a checkpoint folder itself."""
+    p = Path(path)
+    if not p.exists():
+        raise SwmctlError(f"no such policy folder: {p}")
+    for cand in (p / "best", p / "last", p):
+        if (cand / "model.safetensors").is_file() and (cand / "config.json").is_file():
+            return cand
+    raise SwmctlError(f"{p} holds no base-policy checkpoint (config.json + model.safetensors)")
+
+
+def load_proposer(path: str | Path, world: str, horizon: int) -> PolicyProposer:
+    from swmctl.policies.diffusion import DiffusionPolicy
+
+    policy = DiffusionPolicy.load(resolve_policy_checkpoint(path))
+    if policy.config.world != world:
+        raise SwmctlError(f"the base policy is for {policy.config.world}, the evaluation for {world}")
+    return PolicyProposer(policy, horizon)
