@@ -34,8 +34,13 @@ class EmbeddedSWMConfig(PretrainedConfig):
                  image_size: tuple[int, int] = (90, 160), d_model: int = 64, conv_channels: int = 64,
                  question_layers: int = 2, dynamics_layers: int = 2, n_heads: int = 4, n_roles: int = 2,
                  max_question_len: int = 32, head_hidden: int = 256, n_answers: int = 2,
-                 pad_token_id: int = 0, **kwargs):
+                 pad_token_id: int = 0, compositional_roles: bool = False, **kwargs):
         self.vocab_size = vocab_size
+        # Role vectors as attention-weighted sums of the (context-free) word embeddings instead of
+        # the question transformer's outputs: a role's query is then linear in its words, so the
+        # attention logits of "blue star" are those of "blue" plus those of "star", and colour /
+        # shape pairs never seen together can still be found.
+        self.compositional_roles = compositional_roles
         self.action_dim = action_dim
         self.max_actions = max_actions
         self.image_size = list(image_size)
@@ -89,14 +94,15 @@ class QuestionEncoder(nn.Module):
         self.encoder = nn.TransformerEncoder(_encoder_layer(d, cfg.n_heads), cfg.question_layers,
                                              enable_nested_tensor=False)
         self.roles = nn.Parameter(torch.randn(cfg.n_roles, d) * 0.5)
+        self.compositional = bool(getattr(cfg, "compositional_roles", False))
 
     def forward(self, ids: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         pad = ~mask
-        x = self.embed(ids) + self.pos(torch.arange(ids.shape[1], device=ids.device))
-        x = self.encoder(x, src_key_padding_mask=pad)
+        words = self.embed(ids)
+        x = self.encoder(words + self.pos(torch.arange(ids.shape[1], device=ids.device)), src_key_padding_mask=pad)
         att = torch.einsum("rd,qld->qrl", self.roles, x) / math.sqrt(x.shape[-1])
         att = att.masked_fill(pad[:, None], float("-inf")).softmax(-1)
-        roles = torch.einsum("qrl,qld->qrd", att, x)
+        roles = torch.einsum("qrl,qld->qrd", att, words if self.compositional else x)
         keep = mask.unsqueeze(-1).to(x.dtype)
         q = (x * keep).sum(1) / keep.sum(1).clamp(min=1.0)
         return q, roles
