@@ -165,3 +165,15 @@ def test_base_policy_alone_and_refined_by_gradient_planning(tiny_model, tmp_path
     with pytest.raises(SwmctlError, match="no such policy"):
         evaluate(_cfg(None, task=TASK, planner=None, planner_settings={}, policy=str(tmp_path / "nope")),
                  tmp_path / "x")
+
+
+def test_ogbench_stacking_runs_two_subgoals_in_the_closed_loop(tmp_path):
+    qs = list(spec_questions(load_task_spec("ogbench", "stack_blue_yellow")))
+    torch.manual_seed(0)
+    m = SemanticWorldModel.build(qs, ActionStats.from_bounds(-1, 1, dim=5), "ogbench", (224, 224),
+                                 image_size=(112, 112), max_actions=16, d_model=32, conv_channels=32, head_hidden=64)
+    m.save(tmp_path / "og", {})
+    cfg = EvalConfig(world="ogbench", task="stack_blue_yellow", seeds=(6000,), model=str(tmp_path / "og"),
+                     planner="mppi", planner_settings={"iterations": 1, "samples": 4, "elites": 2}, max_steps=8)
+    rec = evaluate(cfg, tmp_path / "ev")["per_episode"][0]
+    assert rec["steps"] == 8 and rec["plans"] == 2 and rec["subgoal_reached"] in (0, 1)
