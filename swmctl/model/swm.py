@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -34,6 +32,7 @@ from swmctl.model.batching import Batch, resize_frames
 from swmctl.model.embedded import EmbeddedSWM, EmbeddedSWMConfig
 from swmctl.model.paligemma import PaliGemmaSWM, from_base, load_network
 from swmctl.model.tokenizer import build_tokenizer, load_tokenizer
+from swmctl.utils.io import atomic_dir
 
 hf_logging.disable_progress_bar()  # no "Loading weights" bars in CLI output
 
@@ -76,10 +75,7 @@ class SemanticWorldModel:
     def save(self, path: str | os.PathLike, card: dict[str, Any] | None = None) -> None:
         """Write config.json, model.safetensors, the tokenizer, action_stats.json and a model card,
         atomically (a temp folder renamed into place)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-        try:
+        with atomic_dir(path) as tmp:
             self.network.save_pretrained(tmp, safe_serialization=True)
             self.tokenizer.save_pretrained(tmp)
             self.action_stats.save(tmp)
@@ -89,17 +85,6 @@ class SemanticWorldModel:
                 meta.update(base_model=self.base_model, lora=self.network.lora)
             (tmp / META).write_text(json.dumps(meta, indent=2) + "\n")
             (tmp / CARD).write_text(model_card(self, card or {}))
-            old = None
-            if path.exists():
-                old = path.with_name(f".{path.name}.old")
-                shutil.rmtree(old, ignore_errors=True)
-                os.replace(path, old)
-            os.replace(tmp, path)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "SemanticWorldModel":

@@ -24,6 +24,7 @@ import yaml
 
 from swmctl.data.saqa import SaqaDataset
 from swmctl.errors import SwmctlError
+from swmctl.utils.io import read_yaml_mapping
 from swmctl.model.actions import ActionStats
 from swmctl.model.batching import GroupedBatcher
 from swmctl.model.metrics import QAReport, evaluate
@@ -56,17 +57,7 @@ class TrainConfig:
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike | None, overrides: dict[str, Any] | None = None) -> "TrainConfig":
-        data: dict[str, Any] = {}
-        if path is not None:
-            p = Path(path)
-            try:
-                data = yaml.safe_load(p.read_text()) or {}
-            except OSError as e:
-                raise SwmctlError(f"cannot read config {p}: {e.strerror}") from None
-            except yaml.YAMLError as e:
-                raise SwmctlError(f"malformed YAML in {p}: {str(e).splitlines()[0]}") from None
-            if not isinstance(data, dict):
-                raise SwmctlError(f"config {p} must be a mapping of options")
+        data: dict[str, Any] = read_yaml_mapping(path) if path is not None else {}
         data.update({k: v for k, v in (overrides or {}).items() if v is not None})
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)

@@ -11,12 +11,11 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import asdict, dataclass, field, fields
-from pathlib import Path
 from typing import Any, Mapping
 
-import yaml
 
 from swmctl.errors import SwmctlError
+from swmctl.utils.io import read_yaml_mapping
 
 
 @dataclass(frozen=True)
@@ -154,17 +153,7 @@ class PolicyTrainConfig:
     def from_yaml(cls, path: str | os.PathLike | None,
                   overrides: Mapping[str, Any] | None = None) -> "PolicyTrainConfig":
         """Defaults, then the YAML file's options, then the non-None ``overrides``."""
-        data: dict[str, Any] = {}
-        if path is not None:
-            p = Path(path)
-            try:
-                data = yaml.safe_load(p.read_text()) or {}
-            except OSError as e:
-                raise SwmctlError(f"cannot read config {p}: {e.strerror}") from None
-            except yaml.YAMLError as e:
-                raise SwmctlError(f"malformed YAML in {p}: {str(e).splitlines()[0]}") from None
-            if not isinstance(data, dict):
-                raise SwmctlError(f"config {p} must be a mapping of options")
+        data: dict[str, Any] = read_yaml_mapping(path) if path is not None else {}
         data.update({k: v for k, v in (overrides or {}).items() if v is not None})
         return cls.from_dict(data)
 

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
 from collections import deque
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -33,6 +31,7 @@ from swmctl.policies.config import PolicyConfig
 from swmctl.policies.networks import PolicyNetwork
 from swmctl.policies.normalize import PolicyNormalization
 from swmctl.policies.windows import downsample
+from swmctl.utils.io import atomic_dir
 
 FORMAT_NAME = "swmctl-diffusion-policy"
 FORMAT_VERSION = 1
@@ -224,10 +223,7 @@ class DiffusionPolicy:
         """Write the checkpoint folder atomically: a temp folder renamed into place, so ``path``
         is always either the old checkpoint or the new one. ``extra(tmp_dir)`` may add files
         (the trainer's resume state) that must stay consistent with these weights."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-        try:
+        with atomic_dir(path) as tmp:
             meta = {"format": FORMAT_NAME, "version": FORMAT_VERSION, **self.config.to_dict()}
             (tmp / CONFIG).write_text(json.dumps(meta, indent=2) + "\n")
             state = {k: v.detach().cpu().contiguous() for k, v in self.network.state_dict().items()}
@@ -237,18 +233,6 @@ class DiffusionPolicy:
             (tmp / CARD).write_text(model_card(self, info))
             if extra is not None:
                 extra(tmp)
-            _usual_modes(tmp)
-            old = None
-            if path.exists():
-                old = path.with_name(f".{path.name}.old")
-                shutil.rmtree(old, ignore_errors=True)
-                os.replace(path, old)
-            os.replace(tmp, path)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
 
     @classmethod
     def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> "DiffusionPolicy":
@@ -272,15 +256,6 @@ class DiffusionPolicy:
             raise SwmctlError(f"cannot load the weights in {path / WEIGHTS}: {str(e).splitlines()[0]}") from None
         network.to(device).eval()
         return cls(network, PolicyNormalization.load(path))
-
-
-def _usual_modes(folder: Path) -> None:
-    """mkdtemp makes a 0700 folder and some writers 0600 files: give them the usual modes."""
-    mask = os.umask(0)
-    os.umask(mask)
-    os.chmod(folder, 0o777 & ~mask)
-    for f in folder.iterdir():
-        os.chmod(f, 0o666 & ~mask)
 
 
 def model_card(policy: DiffusionPolicy, info: Mapping[str, Any]) -> str:

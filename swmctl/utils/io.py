@@ -48,3 +48,49 @@ def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
+
+
+@contextmanager
+def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary folder next to ``path``; on success it replaces ``path`` (a checkpoint
+    folder), so ``path`` is always the old folder or the complete new one, never a mix."""
+    import shutil
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    try:
+        yield tmp
+        mask = _umask()  # mkdtemp makes a 0700 folder and some writers 0600 files
+        os.chmod(tmp, 0o777 & ~mask)
+        for f in tmp.rglob("*"):
+            os.chmod(f, (0o777 if f.is_dir() else 0o666) & ~mask)
+        old = None
+        if path.exists():
+            old = path.with_name(f".{path.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(path, old)
+        os.replace(tmp, path)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def read_yaml_mapping(path: str | os.PathLike, what: str = "config") -> dict[str, Any]:
+    """A YAML file holding a mapping (empty file: {}); unreadable or malformed files raise one line."""
+    import yaml
+
+    from swmctl.errors import SwmctlError
+
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except OSError as e:
+        raise SwmctlError(f"cannot read {what} {p}: {e.strerror}") from None
+    except yaml.YAMLError as e:
+        raise SwmctlError(f"malformed YAML in {p}: {str(e).splitlines()[0]}") from None
+    if not isinstance(data, dict):
+        raise SwmctlError(f"{what} {p} must be a mapping of options")
+    return data
