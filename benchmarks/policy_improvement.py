@@ -1,0 +1,90 @@
+"""The paper's policy-improvement comparison in one command: base diffusion policy vs the same
+policy refined by gradient planning with the world model, per LangTable push task.
+
+For every task: collect expert demonstrations (if missing), train the base policy (if not
+trained), evaluate the base policy alone and with SWM gradient planning on the same seeds, then
+print one table with success rates, 95% Wilson intervals and training times. Every step is
+resumable: re-running the command continues where it stopped.
+
+    python benchmarks/policy_improvement.py --model runs/lt --root runs/improve \
+        --seeds 6000-6049 --train-minutes 12 --workers 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from swmctl.data.collect import collect
+from swmctl.envs.base import CollectConfig
+from swmctl.evaluation import EvalConfig, evaluate
+from swmctl.model.commands import resolve_checkpoint
+from swmctl.planning.commands import planner_settings
+from swmctl.policies.config import PolicyTrainConfig
+from swmctl.policies.train import train_policy
+from swmctl.utils.seeds import parse_seed_spec
+
+PAPER_TASKS = ["push_green_cube_to_blue_moon", "push_red_moon_to_green_star", "push_red_pentagon_to_blue_moon",
+               "push_yellow_pentagon_to_red_moon", "push_yellow_star_to_blue_cube"]
+OOD_TASKS = ["push_blue_star_to_red_cube", "push_yellow_moon_to_purple_cube"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", required=True, help="world-model run folder")
+    ap.add_argument("--root", required=True, help="folder for data, policies and evaluations")
+    ap.add_argument("--tasks", nargs="*", default=PAPER_TASKS + OOD_TASKS)
+    ap.add_argument("--seeds", default="6000-6049", help="evaluation seeds")
+    ap.add_argument("--demos", default="0-299", help="expert demonstration seeds per task")
+    ap.add_argument("--train-minutes", type=float, default=12.0)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--videos", type=int, default=1)
+    args = ap.parse_args()
+    root = Path(args.root)
+    model = resolve_checkpoint(Path(args.model))
+    seeds = tuple(parse_seed_spec(args.seeds))
+    console = Console()
+    rows = []
+    for task in args.tasks:
+        ood = task in OOD_TASKS
+        data = root / "data" / task
+        collect(CollectConfig(env="langtable", policy="expert", task=task, ood=ood), parse_seed_spec(args.demos),
+                data, workers=args.workers)
+        t0 = time.perf_counter()
+        summary = train_policy([data], task, root / "policies" / task,
+                               PolicyTrainConfig.from_dict({"max_minutes": args.train_minutes, "threads": 1}),
+                               progress=True)
+        console.print(f"{task}: policy trained {summary['elapsed_s'] / 60:.1f} min in total "
+                      f"({time.perf_counter() - t0:.0f} s this run), held-out loss {summary['best_val_loss']:.4f}")
+        results = {}
+        for agent, planner in (("base", None), ("swm", "gradient")):
+            cfg = EvalConfig(world="langtable", task=task, seeds=seeds, model=str(model) if planner else None,
+                             policy=str(root / "policies" / task), planner=planner,
+                             planner_settings=planner_settings(planner, "langtable", {}) if planner else {}, ood=ood)
+            results[agent] = evaluate(cfg, root / "eval" / f"{task}_{agent}", workers=args.workers,
+                                      videos=args.videos)["aggregated"]
+        rows.append((task, ood, summary["elapsed_s"], results))
+        (root / "improvement.json").write_text(json.dumps(
+            [{"task": t, "ood": o, "policy_train_s": s, **r} for t, o, s, r in rows], indent=2))
+    table = Table(title=f"base policy vs SWM gradient planning ({len(seeds)} seeds, 95% Wilson intervals)")
+    for col in ("task", "ood", "policy train (min)", "base", "SWM-improved", "gain (points)"):
+        table.add_column(col)
+    gains = []
+    for task, ood, train_s, r in rows:
+        b, s = r["base"], r["swm"]
+        gains.append(s["pc_success"] - b["pc_success"])
+        fmt = lambda a: f"{a['pc_success']:.0f}% [{a['ci95'][0]:.0f}, {a['ci95'][1]:.0f}]"  # noqa: E731
+        table.add_row(task, "yes" if ood else "no", f"{train_s / 60:.1f}", fmt(b), fmt(s), f"{gains[-1]:+.0f}")
+    console.print(table)
+    in_dist = [g for (t, o, _, _), g in zip(rows, gains) if not o]
+    if in_dist:
+        console.print(f"average gain over the in-distribution push tasks: {sum(in_dist) / len(in_dist):+.1f} points")
+
+
+if __name__ == "__main__":
+    main()
