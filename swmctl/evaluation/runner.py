@@ -221,7 +221,11 @@ def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
             on_episode(rec, len(done), len(cfg.seeds))
 
     workers = max(1, min(int(workers), len(jobs) or 1))
-    threads = max(1, (os.cpu_count() or 1) // workers)
+    import torch
+
+    # never more threads than asked for (OMP_NUM_THREADS): two torch thread pools fighting over
+    # the same cores run many times slower than one thread each
+    threads = max(1, min(torch.get_num_threads(), (os.cpu_count() or 1) // workers))
     pool = None
     try:
         if workers == 1:
