@@ -185,7 +185,9 @@ def summarize(cfg: EvalConfig, records: list[dict[str, Any]], eval_s: float) -> 
         "aggregated": {
             "episodes": n, "successes": k, "pc_success": 100.0 * k / n if n else 0.0,
             "ci95": [round(100.0 * lo, 2), round(100.0 * hi, 2)], "interval": "wilson",
-            "eval_s": round(eval_s, 2), "eval_ep_s": round(eval_s / n, 3) if n else None,
+            # eval_s is this run's wall time (a resumed run did part of the work earlier);
+            # eval_ep_s is the mean episode time over all episodes, so it survives resuming
+            "eval_s": round(eval_s, 2), "eval_ep_s": round(sum(r["wall_s"] for r in records) / n, 3) if n else None,
             "plan_s_per_chunk": round(sum(r["plan_s"] for r in records) / plans, 4) if plans else None,
         },
     }
