@@ -21,9 +21,9 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import yaml
 
 from swmctl.errors import SwmctlError
+from swmctl.utils.io import read_yaml_mapping
 
 _FAMILY_KEYS = {"world", "slots", "subgoals"}
 _SUBGOAL_KEYS = {"name", "done_threshold", "questions"}
@@ -105,16 +105,13 @@ def _weight(value: Any, where: str) -> float:
     return float(value)
 
 
-def _read_yaml(path: Path) -> dict[str, Any]:
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        at = f" (line {mark.line + 1})" if mark is not None else ""
-        raise SwmctlError(f"{path}: malformed YAML{at}") from None
-    if not isinstance(data, dict):
-        raise SwmctlError(f"{path}: expected a mapping with world, slots, subgoals")
-    return data
+def _checked_mapping(obj: Any, keys: set[str], where: str) -> Mapping[str, Any]:
+    """``obj`` as a mapping using only ``keys`` (one-line errors otherwise)."""
+    if not isinstance(obj, dict):
+        raise SwmctlError(f"{where}: expected a mapping with {', '.join(sorted(keys))}")
+    if extra := set(obj) - keys:
+        raise SwmctlError(f"{where}: unknown key(s) {', '.join(sorted(extra))}")
+    return obj
 
 
 def _render_question(q: Mapping[str, Any], values: Mapping[str, Any], world: str, where: str) -> str:
@@ -151,9 +148,7 @@ def _render_question(q: Mapping[str, Any], values: Mapping[str, Any], world: str
 
 def build_subgoals(path: Path, values: Mapping[str, Any]) -> tuple[str, tuple[Subgoal, ...]]:
     """Read family file ``path`` and fill it with slot ``values``: (world, subgoals)."""
-    data = _read_yaml(path)
-    if extra := set(data) - _FAMILY_KEYS:
-        raise SwmctlError(f"{path}: unknown key(s) {', '.join(sorted(extra))}")
+    data = _checked_mapping(read_yaml_mapping(path, "task spec"), _FAMILY_KEYS, str(path))
     world = data.get("world")
     declared = data.get("slots") or []
     if not isinstance(declared, list) or set(declared) != set(values):
@@ -171,10 +166,7 @@ def build_subgoals(path: Path, values: Mapping[str, Any]) -> tuple[str, tuple[Su
     out = []
     for gi, g in enumerate(subgoals):
         where = f"{path} subgoal {gi + 1}"
-        if not isinstance(g, dict):
-            raise SwmctlError(f"{where}: expected a mapping with name, questions")
-        if extra := set(g) - _SUBGOAL_KEYS:
-            raise SwmctlError(f"{where}: unknown key(s) {', '.join(sorted(extra))}")
+        g = _checked_mapping(g, _SUBGOAL_KEYS, where)
         thr = g.get("done_threshold", 0.9)
         if isinstance(thr, bool) or not isinstance(thr, (int, float)) or not 0 < thr < 1:
             raise SwmctlError(f"{where}: done_threshold must be in (0, 1), got {thr!r}")
@@ -184,10 +176,7 @@ def build_subgoals(path: Path, values: Mapping[str, Any]) -> tuple[str, tuple[Su
         terms: list[Term] = []
         for qi, q in enumerate(items):
             qwhere = f"{where} question {qi + 1}"
-            if not isinstance(q, dict):
-                raise SwmctlError(f"{qwhere}: expected a mapping")
-            if extra := set(q) - _QUESTION_KEYS:
-                raise SwmctlError(f"{qwhere}: unknown key(s) {', '.join(sorted(extra))}")
+            q = _checked_mapping(q, _QUESTION_KEYS, qwhere)
             desired = _answer(q.get("answer"), qwhere)
             weight = _weight(q.get("weight"), qwhere)
             done = bool(q.get("done", False))
