@@ -57,9 +57,6 @@ class StubModel:
             out.append(torch.stack(cols, -1))
         return torch.stack(out, 1)
 
-    def prob_yes(self, image, actions, questions):
-        return self.score(None, torch.zeros(1, 1, 2), questions, [0])[0, 0].numpy()
-
 
 IMAGE = np.zeros((180, 320, 3), np.uint8)
 GO_RIGHT = Subgoal("go right", (Term(RIGHT, True, 0.8, done=True), Term(LEFT, False, 0.2)))

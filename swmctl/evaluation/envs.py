@@ -8,23 +8,21 @@ import gymnasium as gym
 
 from swmctl.errors import SwmctlError
 
-EPISODE_STEPS = {"langtable": 120, "ogbench": 200}
-
-
 def make_eval_env(world: str, task: str, ood: bool = False, max_steps: int | None = None) -> gym.Env:
-    """A gymnasium env of ``world`` running ``task`` that terminates on success."""
-    steps = int(max_steps or EPISODE_STEPS.get(world, 0))
+    """A gymnasium env of ``world`` running ``task`` that terminates on success; ``max_steps``
+    None keeps the world's own episode length (LangTable 120, OGBench 200)."""
+    length = {} if max_steps is None else {"max_steps": int(max_steps)}
     if world == "langtable":
         from swmctl.envs.langtable.env import LangTableEnv
 
-        return LangTableEnv(task=task, ood=ood, max_steps=steps, terminate_on_success=True)
+        return LangTableEnv(task=task, ood=ood, terminate_on_success=True, **length)
     if world == "ogbench":
         from swmctl.envs.ogbench_cube.gl import ensure_gl
 
         ensure_gl()  # MUJOCO_GL must be chosen before mujoco is imported
         from swmctl.envs.ogbench_cube.gym_env import CubeWorldEnv
 
-        return CubeWorldEnv(task=task, ood=ood, max_steps=steps, terminate_on_success=True)
+        return CubeWorldEnv(task=task, ood=ood, terminate_on_success=True, **length)
     raise SwmctlError(f"unknown world {world!r}: choose langtable or ogbench")
 
 

@@ -77,7 +77,6 @@ def build_agent(cfg: EvalConfig) -> Any:
 
     from swmctl.planning.agent import PlanningAgent
     from swmctl.planning.base import get_planner
-    from swmctl.planning.spec import load_task_spec
 
     model = proposer = planner = None
     if cfg.model is not None:
@@ -93,11 +92,9 @@ def build_agent(cfg: EvalConfig) -> Any:
         proposer = load_proposer(cfg.policy, cfg.world, cfg.horizon)
     if cfg.planner is not None:
         planner = get_planner(cfg.planner, **cfg.planner_settings)
-    # the spec is rebuilt per episode (separate tasks draw their avoid blocks at reset)
-    needs_info = cfg.world == "langtable" and cfg.task.startswith("separate_") and "_from_" not in cfg.task
-    spec = None if needs_info else load_task_spec(cfg.world, cfg.task)
     torch.manual_seed(0)
-    return PlanningAgent(model, spec, planner, cfg.horizon, cfg.subchunk, cfg.execute, proposer, cfg.proposals)
+    # no spec yet: run_episode gives one per episode (separate tasks draw their avoid blocks at reset)
+    return PlanningAgent(model, None, planner, cfg.horizon, cfg.subchunk, cfg.execute, proposer, cfg.proposals)
 
 
 def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | None = None) -> dict[str, Any]:
@@ -141,8 +138,12 @@ def write_video(path: Path, frames: list[np.ndarray], fps: int = 10) -> None:
         imageio.mimwrite(tmp, [np.asarray(f) for f in frames], fps=fps, macro_block_size=1)
 
 
-def _worker_init(cfg_dict: dict[str, Any], threads: int) -> None:
+def _pool_init(cfg_dict: dict[str, Any], threads: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    _worker_init(cfg_dict, threads)
+
+
+def _worker_init(cfg_dict: dict[str, Any], threads: int) -> None:
     import torch
 
     torch.set_num_threads(threads)
@@ -232,13 +233,12 @@ def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
     try:
         if workers == 1:
             _worker_init(asdict(cfg), threads)
-            signal.signal(signal.SIGINT, signal.default_int_handler)  # in-process: Ctrl-C interrupts
             for job in jobs:
                 finished(_worker_run(job))
         else:
             # load everything once here first: a pool whose initializer fails respawns workers forever
             build_agent(cfg)
-            pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init, initargs=(asdict(cfg), threads))
+            pool = mp.get_context("spawn").Pool(workers, initializer=_pool_init, initargs=(asdict(cfg), threads))
             for rec in pool.imap_unordered(_worker_run, jobs):
                 finished(rec)
             pool.close()

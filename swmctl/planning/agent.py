@@ -39,9 +39,12 @@ class AgentStats:
 
 
 class PlanningAgent:
-    """Acts in an env by planning with a world model (``planner=None``: the proposer acts alone)."""
+    """Acts in an env by planning with a world model (``planner=None``: the proposer acts alone).
 
-    def __init__(self, model: Scorer, spec: TaskSpec, planner: Planner | None, horizon: int = 16,
+    ``spec`` may be given later, per episode, with ``reset(spec)``.
+    """
+
+    def __init__(self, model: Scorer, spec: TaskSpec | None, planner: Planner | None, horizon: int = 16,
                  subchunk: int = 8, execute: int = 4, proposer: Proposer | None = None,
                  proposals: int = 1, seed: int = 0) -> None:
         if planner is None and proposer is None:
@@ -67,11 +70,13 @@ class PlanningAgent:
         if self.proposer is not None:
             self.proposer.reset()
 
-    def _advance_subgoals(self, frame: np.ndarray) -> None:
+    def _advance_subgoals(self, features: torch.Tensor) -> None:
+        no_actions = torch.zeros(1, 0, len(self.model.action_stats.low))
         while self.subgoal_index < len(self.spec.subgoals) - 1:
             goal = self.spec.subgoals[self.subgoal_index]
-            with torch.no_grad():
-                p_now = self.model.prob_yes(frame, None, goal.questions)
+            with torch.no_grad():  # zero-horizon answers about the current frame
+                p_now = self.model.score(None, no_actions, goal.questions, [0], image_features=features)[0, 0]
+            p_now = p_now.cpu().numpy()
             if not goal.is_done(p_now):
                 break
             self.subgoal_index += 1
@@ -97,12 +102,14 @@ class PlanningAgent:
         if self.planner is None:
             plan = np.asarray(proposals, np.float32)[0]
         else:
+            with torch.no_grad():
+                features = self.model.encode_image(frame)  # once for the completion test and the plan
             if len(self.spec.subgoals) > 1:
-                self._advance_subgoals(frame)
+                self._advance_subgoals(features)
             if proposals is None:
                 proposals = self._shifted_previous()
             value = ValueFunction(self.model, frame, self.spec.subgoals[self.subgoal_index],
-                                  self.horizon, self.subchunk)
+                                  self.horizon, self.subchunk, features=features)
             result = self.planner.plan(value, proposals, self.generator)
             self.last = result
             self.stats.plans += 1

@@ -114,13 +114,14 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
     name = None if planner in (None, "none") else planner
     if name is not None and ckpt is None:
         raise SwmctlError("planning needs --model RUN_DIR (or --planner none with --policy)")
+    chosen: dict[str, Any] = {}
     if name is not None:
         from swmctl.planning.base import get_planner
 
-        get_planner(name, **planner_settings(name, world, parse_settings(settings)))  # validate early
+        chosen = planner_settings(name, world, parse_settings(settings))
+        get_planner(name, **chosen)  # validate before any worker starts
     cfg = EvalConfig(world=world, task=task, seeds=tuple(seed_list), model=str(ckpt) if ckpt else None,
-                     policy=str(policy) if policy else None, planner=name,
-                     planner_settings=planner_settings(name, world, parse_settings(settings)) if name else {},
+                     policy=str(policy) if policy else None, planner=name, planner_settings=chosen,
                      ood=ood, horizon=horizon, subchunk=subchunk, execute=execute, proposals=proposals,
                      max_steps=max_steps)
     out = Path(out) if out is not None else Path("eval") / f"{task}{'_ood' if ood else ''}_{name or 'policy'}"
@@ -150,7 +151,7 @@ def _world_of(ckpt: Path | None, policy: Path | None) -> str:
     for folder in (ckpt, policy):
         if folder is None:
             continue
-        for name in ("swm.json", "policy.json", "config.json"):
+        for name in ("swm.json", "config.json"):  # world model / base policy
             p = Path(folder) / name
             if p.is_file():
                 try:

@@ -48,12 +48,15 @@ class ValueFunction:
     """V^{T,c} of one subgoal at one image; differentiable w.r.t. the candidate actions."""
 
     def __init__(self, model: Scorer, image: np.ndarray, subgoal: Subgoal, horizon: int = 16,
-                 subchunk: int = 8) -> None:
+                 subchunk: int = 8, features: torch.Tensor | None = None) -> None:
+        """``features`` from ``model.encode_image(image)`` skip encoding the image again."""
         self.model, self.subgoal = model, subgoal
         self.horizon, self.subchunk = int(horizon), int(subchunk)
         self.prefixes = prefix_lengths(self.horizon, self.subchunk)
-        with torch.no_grad():
-            self.features = model.encode_image(image)  # once per plan
+        if features is None:
+            with torch.no_grad():
+                features = model.encode_image(image)  # once per plan
+        self.features = features
         stats = model.action_stats
         self.low = torch.tensor(stats.low, dtype=torch.float32)
         self.high = torch.tensor(stats.high, dtype=torch.float32)
