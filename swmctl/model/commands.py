@@ -31,16 +31,11 @@ def run_train(saqa: Path | None, out: Path | None, config: Path | None, base_mod
               max_minutes: float | None, max_steps: int | None, seed: int | None) -> None:
     """``swmctl train`` of the world model: the embedded one, or with ``base_model`` a local
     PaliGemma checkpoint fine-tuned in full or, with ``lora``, through LoRA adapters."""
-    from swmctl.model.train import TrainConfig, train
+    from swmctl.model.train import TrainConfig, check_backbone, train
 
     if saqa is None or out is None:
         raise SwmctlError("swmctl train needs --saqa SAQA_DIR and --out RUN_DIR")
-    if lora and base_model is None:
-        raise SwmctlError("--lora needs --base-model PATH (LoRA adapts a PaliGemma checkpoint)")
-    if base_model is not None:
-        from swmctl.model.paligemma import check_base_model
-
-        check_base_model(base_model)
+    check_backbone(base_model, lora)  # before the progress bar starts
     cfg = TrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
     from swmctl.data.saqa.dataset import read_meta
 

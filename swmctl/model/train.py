@@ -24,13 +24,12 @@ import yaml
 
 from swmctl.data.saqa import SaqaDataset
 from swmctl.errors import SwmctlError
-from swmctl.utils.io import read_yaml_mapping
 from swmctl.model.actions import ActionStats
 from swmctl.model.batching import GroupedBatcher
 from swmctl.model.metrics import QAReport, evaluate
 from swmctl.model.paligemma import check_base_model
 from swmctl.model.swm import SemanticWorldModel
-from swmctl.utils.io import atomic_path
+from swmctl.utils.io import atomic_path, read_yaml_mapping
 
 # Per-world facts the model needs: the camera frame size and the action bounds.
 WORLD_IO = {
@@ -110,10 +109,7 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
     """
     from accelerate import Accelerator
 
-    if lora and base_model is None:
-        raise SwmctlError("--lora needs --base-model PATH (LoRA adapts a PaliGemma checkpoint)")
-    if base_model is not None:
-        check_base_model(base_model)  # one-line errors before any data is read
+    check_backbone(base_model, lora)  # one-line errors before any data is read
 
     saqa_dir, out = Path(saqa_dir), Path(out_dir)
     acc = Accelerator(cpu=not torch.cuda.is_available())
@@ -196,6 +192,14 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         if on_log is not None and acc.is_main_process:
             on_log(record)
     return record
+
+
+def check_backbone(base_model: str | os.PathLike | None, lora: bool) -> None:
+    """Validate the backbone options: LoRA needs a base model, which must be a local PaliGemma folder."""
+    if lora and base_model is None:
+        raise SwmctlError("--lora needs --base-model PATH (LoRA adapts a PaliGemma checkpoint)")
+    if base_model is not None:
+        check_base_model(base_model)
 
 
 def _check_resume(model: SemanticWorldModel, out: Path, base_model: str | os.PathLike | None, lora: bool) -> None:
