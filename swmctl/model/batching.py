@@ -16,21 +16,10 @@ import torch.nn.functional as F
 
 from swmctl.data.saqa import SaqaDataset
 from swmctl.envs import get_world
+from swmctl.utils.images import downsample
 from swmctl.model.actions import ActionStats
 from swmctl.model.mentions import ROBOT, object_mentions
 from swmctl.errors import SwmctlError
-
-
-def downsample(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Area-average uint8 frames (..., H, W, 3) by an integer factor to ``size`` = (h, w)."""
-    h, w = frames.shape[-3:-1]
-    fh, fw = h // size[0], w // size[1]
-    if fh * size[0] != h or fw * size[1] != w:
-        raise SwmctlError(f"image {h}x{w} is not an integer multiple of the model's {size[0]}x{size[1]}")
-    if fh == fw == 1:
-        return frames
-    x = frames.reshape(*frames.shape[:-3], size[0], fh, size[1], fw, 3).astype(np.uint16)
-    return ((x.sum((-4, -2)) + fh * fw // 2) // (fh * fw)).astype(np.uint8)
 
 
 def resize_frames(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:

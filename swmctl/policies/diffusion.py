@@ -30,7 +30,7 @@ from swmctl.errors import SwmctlError
 from swmctl.policies.config import PolicyConfig
 from swmctl.policies.networks import PolicyNetwork
 from swmctl.policies.normalize import PolicyNormalization
-from swmctl.policies.windows import downsample
+from swmctl.utils.images import downsample
 from swmctl.utils.io import atomic_dir
 
 FORMAT_NAME = "swmctl-diffusion-policy"
@@ -145,7 +145,7 @@ class DiffusionPolicy:
     # -- inputs ---------------------------------------------------------------------------------
     def frames_tensor(self, frames: np.ndarray) -> torch.Tensor:
         """uint8 camera frames (B, obs_steps, H, W, 3) -> (B, obs_steps, 3, h, w) floats in [0, 1]."""
-        small = downsample(frames, tuple(self.config.image_size))
+        small = downsample(frames, tuple(self.config.image_size), what="policy")
         x = torch.from_numpy(np.ascontiguousarray(small)).to(self.device)
         return x.permute(0, 1, 4, 2, 3).float() / 255.0
 

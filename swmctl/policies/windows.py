@@ -21,6 +21,7 @@ import numpy as np
 
 from swmctl.data.store import TrajectoryStore
 from swmctl.errors import SwmctlError
+from swmctl.utils.images import downsample
 
 
 def episode_windows(num_actions: int, obs_steps: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -61,18 +62,6 @@ def build_windows(num_actions: Sequence[int], obs_steps: int, horizon: int) -> W
         return WindowIndex(np.zeros((0, obs_steps), np.int64), np.zeros((0, horizon), np.int64),
                            np.zeros(0, np.int64))
     return WindowIndex(np.concatenate(obs), np.concatenate(act), np.concatenate(ep))
-
-
-def downsample(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Area-average uint8 frames (..., H, W, 3) by an integer factor to ``size`` = (h, w)."""
-    h, w = frames.shape[-3:-1]
-    fh, fw = h // size[0], w // size[1]
-    if fh < 1 or fw < 1 or fh * size[0] != h or fw * size[1] != w:
-        raise SwmctlError(f"frame {h}x{w} is not an integer multiple of the policy's {size[0]}x{size[1]} input")
-    if fh == fw == 1:
-        return np.ascontiguousarray(frames)
-    x = frames.reshape(*frames.shape[:-3], size[0], fh, size[1], fw, 3).astype(np.uint16)
-    return ((x.sum((-4, -2)) + fh * fw // 2) // (fh * fw)).astype(np.uint8)
 
 
 def state_vectors(states: dict[str, np.ndarray], keys: Sequence[str]) -> np.ndarray:
@@ -163,7 +152,7 @@ def load_policy_data(keys: Sequence[EpisodeKey], image_size: tuple[int, int], st
                 store = stores[k.data_dir] = TrajectoryStore(k.data_dir)
             ep = store.load(k.seed)
             sizes.add(tuple(ep.rgb.shape[1:3]))
-            frames.append(downsample(ep.rgb, tuple(image_size)))
+            frames.append(downsample(ep.rgb, tuple(image_size), what="policy"))
             states.append(state_vectors(ep.states, state_keys))
             actions.append(np.asarray(ep.actions, np.float32))
             lengths.append(ep.num_steps)
