@@ -272,6 +272,14 @@ def test_tiny_training_lowers_the_loss_and_resumes_exactly(store, tmp_path):
         train_policy([store], TASK, tmp_path / "b", TINY_RUN, max_steps=14, progress=False, resume=False)
 
 
+def test_resume_accepts_the_same_data_named_through_a_symlink(store, tmp_path):
+    train_policy([store], TASK, tmp_path / "run", TINY_RUN, max_steps=6, progress=False)
+    link = tmp_path / "data_link"
+    link.symlink_to(store, target_is_directory=True)
+    resumed = train_policy([str(link)], TASK, tmp_path / "run", TINY_RUN, max_steps=8, progress=False)
+    assert resumed["step"] == 8 and resumed["val_episodes"] == 1
+
+
 def test_input_errors_are_one_line(store, tmp_path):
     cases = [
         (lambda: train_policy([tmp_path / "missing"], TASK, tmp_path / "o", TINY_RUN, progress=False),

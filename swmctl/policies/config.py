@@ -32,7 +32,9 @@ class WorldSpec:
 
 WORLDS: dict[str, WorldSpec] = {
     # LangTable: the peg position is the robot's own state; blocks must be read from the image.
-    "langtable": WorldSpec((180, 320), (90, 160), 2, -0.03, 0.03, ("peg_xy",)),
+    # 45x80 (a quarter of the camera side): 3.4x the training throughput of 90x160 with the
+    # smaller U-Net below, and a better policy after the same 10 minutes (docs/base-policy.md).
+    "langtable": WorldSpec((180, 320), (45, 80), 2, -0.03, 0.03, ("peg_xy",)),
     # OGBench cubes: gripper position and opening (the arm's proprioception).
     "ogbench": WorldSpec((224, 224), (112, 112), 5, -1.0, 1.0, ("gripper_pos", "gripper_opening")),
 }
@@ -56,7 +58,7 @@ class PolicyConfig:
     world: str = "langtable"
     task: str = ""
     source_image_size: tuple[int, int] = (180, 320)
-    image_size: tuple[int, int] = (90, 160)
+    image_size: tuple[int, int] = (45, 80)
     action_dim: int = 2
     action_low: float = -0.03
     action_high: float = 0.03
@@ -70,7 +72,9 @@ class PolicyConfig:
     num_keypoints: int = 32  # spatial-softmax keypoints on the last feature map
     obs_feature_dim: int = 128
     # ConditionalUnet1D over the action chunk
-    down_dims: tuple[int, ...] = (64, 128, 256)
+    # Chi et al. use (256, 512, 1024); chunks of 16 x 2 actions need far less, and on a CPU the
+    # U-Net's cost is what bounds the number of epochs a policy sees.
+    down_dims: tuple[int, ...] = (32, 64, 128)
     kernel_size: int = 5
     n_groups: int = 8
     step_embed_dim: int = 64
@@ -127,7 +131,7 @@ class PolicyTrainConfig:
 
     max_steps: int = 100_000
     max_minutes: float = 15.0  # wall-clock budget across resumes; whichever of steps / minutes comes first
-    batch_size: int = 32  # observation windows per step
+    batch_size: int = 64  # observation windows per step
     noise_samples: int = 2  # diffusion noise draws per window: the encoder runs once for all of them
     lr: float = 1e-3
     weight_decay: float = 1e-6

@@ -208,11 +208,12 @@ def _plan_run(dirs: Sequence[str], task: str, cfg: PolicyTrainConfig, resume_fro
                               f"not {task!r} ({world})")
         try:
             split = json.loads((resume_from / SPLIT).read_text())
-            val_set = {(str(d), int(s)) for d, s in split["val"]}
+            # resolved: the same folder named through a symlink or another working directory
+            val_set = {(os.path.realpath(d), int(s)) for d, s in split["val"]}
         except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
             raise SwmctlError(f"cannot read {resume_from / SPLIT}: {e}") from None
-        val_keys = [k for k in keys if (k.data_dir, k.seed) in val_set]
-        train_keys = [k for k in keys if (k.data_dir, k.seed) not in val_set]
+        val_keys = [k for k in keys if (os.path.realpath(k.data_dir), k.seed) in val_set]
+        train_keys = [k for k in keys if (os.path.realpath(k.data_dir), k.seed) not in val_set]
         if not val_keys or not train_keys:
             raise SwmctlError(f"the data of {resume_from.parent} changed: its held-out episodes are no longer there")
         return _RunPlan(saved.config, train_keys, val_keys, saved)
