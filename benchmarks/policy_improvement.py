@@ -86,17 +86,19 @@ def main() -> None:
                              planner_settings=settings if planner else {}, ood=ood, proposals=proposals)
             results[agent] = evaluate(cfg, root / "eval" / f"{task}_{agent}", workers=args.workers,
                                       videos=args.videos)["aggregated"]
-        rows.append((task, ood, summary["elapsed_s"], results))
+        rows.append((task, ood, (summary["elapsed_s"], summary["step"]), results))
         (root / "improvement.json").write_text(json.dumps(
-            [{"task": t, "ood": o, "policy_train_s": s, **r} for t, o, s, r in rows], indent=2))
+            [{"task": t, "ood": o, "policy_train_s": s[0], "policy_steps": s[1], **r} for t, o, s, r in rows],
+            indent=2))
     table = Table(title=f"base policy vs SWM gradient planning ({len(seeds)} seeds, 95% Wilson intervals)")
     names = [a for a, _, _ in agents]
-    for col in ("task", "ood", "policy train (min)", *names, "gain (points)"):
+    # wall-clock minutes depend on what else ran on the machine; the step budget is what is equal
+    for col in ("task", "ood", "policy steps (min)", *names, "gain (points)"):
         table.add_column(col)
     fmt = lambda a: f"{a['pc_success']:.0f}% [{a['ci95'][0]:.0f}, {a['ci95'][1]:.0f}]"  # noqa: E731
-    for task, ood, train_s, r in rows:
+    for task, ood, (train_s, steps), r in rows:
         gain = f"{r['swm']['pc_success'] - r['base']['pc_success']:+.0f}" if "swm" in r else "-"
-        table.add_row(task, "yes" if ood else "no", f"{train_s / 60:.1f}", *(fmt(r[n]) for n in names), gain)
+        table.add_row(task, "yes" if ood else "no", f"{steps} ({train_s / 60:.1f})", *(fmt(r[n]) for n in names), gain)
     console.print(table)
     for name in names:
         vals = [r[name]["pc_success"] for _, o, _, r in rows if not o]

@@ -69,3 +69,23 @@ def test_learning_rate_warms_up_then_anneals_over_the_tighter_budget():
     assert lr_factor(cfg, 500, 0) == pytest.approx(0.55)  # halfway through the steps
     assert lr_factor(cfg, 20, 300) == pytest.approx(0.55)  # halfway through the time
     assert lr_factor(cfg, 20, 10_000) == pytest.approx(0.1)
+
+
+def test_continuing_on_another_dataset_restarts_the_best_checkpoint(saqa, tmp_path):
+    import shutil
+
+    import torch
+
+    cfg = TrainConfig(max_steps=10, eval_every=10, eval_rows=128, images_per_batch=4, questions_per_image=8,
+                      model=TINY)
+    train(saqa, tmp_path / "run", cfg)
+    state_path = tmp_path / "run" / "trainer_state.pt"
+    state = torch.load(state_path, weights_only=True)
+    state["best"] = 1.0  # an unbeatable score on the first dataset's test split
+    torch.save(state, state_path)
+    other = tmp_path / "saqa_v2"
+    shutil.copytree(saqa, other)
+    train(other, tmp_path / "run", TrainConfig(**{**cfg.__dict__, "max_steps": 20}))
+    # the old score belongs to another test split: best/ is the new dataset's best, not frozen
+    assert f"data: {other}" in (tmp_path / "run" / "best" / "README.md").read_text()
+    assert torch.load(state_path, weights_only=True)["best"] < 1.0

@@ -146,6 +146,10 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         st = torch.load(state_path, weights_only=True)
         opt.load_state_dict(st["optimizer"])
         step, best, elapsed0 = int(st["step"]), float(st["best"]), float(st["elapsed"])
+        if st.get("saqa", _data_id(saqa_dir)) != _data_id(saqa_dir):
+            # continuing on another dataset: the old best was measured on another test split and
+            # would keep best/ frozen at the old model
+            best = -1.0
     network, opt = acc.prepare(model.network, opt)
     batcher = GroupedBatcher(train_ds, model.tokenizer, stats, tuple(model.config.image_size), model.config.max_actions,
                              n_roles=model.config.n_roles, images=cfg.images_per_batch,
@@ -185,7 +189,7 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
                     best = rep.balanced_accuracy
                     model.save(out / "best", card)
                 model.save(out / "last", card)
-                _save_state(state_path, opt, step, best, elapsed)
+                _save_state(state_path, opt, step, best, elapsed, saqa_dir)
                 with open(out / "log.jsonl", "a") as f:
                     f.write(json.dumps(record) + "\n")
             acc.wait_for_everyone()
@@ -212,9 +216,14 @@ def _check_resume(model: SemanticWorldModel, out: Path, base_model: str | os.Pat
                           "re-run with the run's own --base-model/--lora options or use a new --out")
 
 
-def _save_state(path: Path, opt, step: int, best: float, elapsed: float) -> None:
+def _data_id(saqa_dir: Path) -> str:
+    return os.path.realpath(saqa_dir)
+
+
+def _save_state(path: Path, opt, step: int, best: float, elapsed: float, saqa_dir: Path) -> None:
     with atomic_path(path) as tmp:
-        torch.save({"optimizer": opt.state_dict(), "step": step, "best": best, "elapsed": elapsed}, tmp)
+        torch.save({"optimizer": opt.state_dict(), "step": step, "best": best, "elapsed": elapsed,
+                    "saqa": _data_id(saqa_dir)}, tmp)
 
 
 def eval_only(model_dir: str | os.PathLike, saqa_dir: str | os.PathLike, max_rows: int = 20000) -> dict[str, QAReport]:
