@@ -23,6 +23,7 @@ import json
 import numpy as np
 import torch
 
+from swmctl.data.saqa.families_langtable import MOVE_DIST  # the "closer together" threshold
 from swmctl.evaluation.envs import make_eval_env
 from swmctl.model.commands import resolve_checkpoint
 from swmctl.model.swm import SemanticWorldModel
@@ -31,9 +32,6 @@ from swmctl.planning.value import ValueFunction
 from swmctl.policies.diffusion import ClosedLoopPolicy, DiffusionPolicy
 from swmctl.policies.proposer import resolve_policy_checkpoint
 from swmctl.utils.seeds import parse_seed_spec
-
-CLOSER = 0.04  # the "closer together" family's threshold (m)
-
 
 def pair_distance(info: dict, a: str, b: str) -> float:
     names, xy = list(info["block_names"]), np.asarray(info["block_xy"])
@@ -84,26 +82,29 @@ def main() -> None:
         loop.reset(frames[0], infos[0])
         for _ in range(args.replans):
             cands = loop.propose(n=args.candidates, generator=gen)
-            value = ValueFunction(model, frames[-1], subgoal, cands.shape[1], 8)
+            value = ValueFunction(model, frames[-1], subgoal, cands.shape[1])
             with torch.no_grad():
-                v = value(torch.from_numpy(cands)).numpy()
                 p = value.desired_probs(torch.from_numpy(cands)).numpy()  # (N, prefixes, questions)
+            v = (p * subgoal.weights).sum(axis=(1, 2))  # V, from the same single model call
             d0 = pair_distance(infos[-1], a, b)
             gains = []
             for c in range(len(cands)):
-                _, outcome = replay(args.task, args.ood, seed, executed + list(cands[c]))
+                rollout, outcome = replay(args.task, args.ood, seed, executed + list(cands[c]))
+                if c == 0:  # the base policy executes candidate 0: its replay holds the next state
+                    step_to = len(executed) + args.execute + 1
+                    next_frames, next_infos = rollout[:step_to], outcome[:step_to]
                 d = [pair_distance(i, a, b) for i in outcome[len(executed):]]
                 gains.append(d0 - d[-1])
                 for j, length in enumerate(value.prefixes):
                     p_closer.append(p[c, j, closer_q])
-                    label.append(d0 - d[min(length, len(d) - 1)] > CLOSER)
+                    label.append(d0 - d[min(length, len(d) - 1)] > MOVE_DIST)
             gains_arr = np.asarray(gains)
             if gains_arr.std() > 1e-6 and v.std() > 0:
                 corr.append(float(np.corrcoef(v, gains_arr)[0, 1]))
             picked.append(float(gains_arr[v.argmax()]))
             average.append(float(gains_arr.mean()))
             executed += list(cands[0][: args.execute])  # the base policy's own next actions
-            frames, infos = replay(args.task, args.ood, seed, executed)
+            frames, infos = next_frames, next_infos
             for f, i in zip(frames[-args.execute:], infos[-args.execute:]):
                 loop.observe(f, i)
             if infos[-1]["success"]:

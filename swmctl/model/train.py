@@ -146,7 +146,8 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         st = torch.load(state_path, weights_only=True)
         opt.load_state_dict(st["optimizer"])
         step, best, elapsed0 = int(st["step"]), float(st["best"]), float(st["elapsed"])
-        if st.get("saqa", _data_id(saqa_dir)) != _data_id(saqa_dir):
+        trained_on = st.get("saqa")  # absent in states written before it was recorded
+        if trained_on is not None and trained_on != _data_id(saqa_dir):
             # continuing on another dataset: the old best was measured on another test split and
             # would keep best/ frozen at the old model
             best = -1.0

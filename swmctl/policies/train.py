@@ -212,8 +212,9 @@ def _plan_run(dirs: Sequence[str], task: str, cfg: PolicyTrainConfig, resume_fro
             val_set = {(os.path.realpath(d), int(s)) for d, s in split["val"]}
         except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
             raise SwmctlError(f"cannot read {resume_from / SPLIT}: {e}") from None
-        val_keys = [k for k in keys if (os.path.realpath(k.data_dir), k.seed) in val_set]
-        train_keys = [k for k in keys if (os.path.realpath(k.data_dir), k.seed) not in val_set]
+        held_out = [(os.path.realpath(k.data_dir), k.seed) in val_set for k in keys]
+        val_keys = [k for k, v in zip(keys, held_out) if v]
+        train_keys = [k for k, v in zip(keys, held_out) if not v]
         if not val_keys or not train_keys:
             raise SwmctlError(f"the data of {resume_from.parent} changed: its held-out episodes are no longer there")
         return _RunPlan(saved.config, train_keys, val_keys, saved)
