@@ -49,10 +49,19 @@ def collect(
     random_prob: Optional[float] = typer.Option(None, help="Noisy expert: probability of a uniform random action."),
     max_steps: Optional[int] = typer.Option(None, help="Episode length (default: the world's, e.g. 120 for LangTable)."),
     episodes_per_shard: int = typer.Option(50, min=1, help="Episodes per HDF5 shard."),
+    branches: Optional[int] = typer.Option(None, help="Counterfactual branches: at every branch point, roll "
+                                           "out this many alternative action chunks from the saved simulator "
+                                           "state (physics only) and store their states with the episode."),
+    branch_every: int = typer.Option(4, help="Trunk steps between branch points (with --branches)."),
+    branch_horizon: int = typer.Option(16, help="Actions per branch chunk (with --branches)."),
+    policy_run: Optional[Path] = typer.Option(None, help="--policy diffusion: the base-policy run folder "
+                                              "('swmctl train --kind policy'); its samples also become branches."),
 ) -> None:
     """Collect trajectories (frames, actions, privileged states) into HDF5 shards.
 
     Resumable: finished episodes are kept, and re-running the same command skips them.
+    Policies: expert | noisy | random | play | mix (OGBench) | diffusion (a trained base policy
+    with --noise-scale action noise, replanning every 4 actions as the planners do).
     """
     from swmctl.data.collect import collect as run_collect
     from swmctl.envs import CollectConfig, get_world
@@ -60,8 +69,12 @@ def collect(
     from swmctl.utils.seeds import parse_seed_spec
 
     seed_list = parse_seed_spec(seeds)
+    if branches is not None and branches <= 0:
+        raise SwmctlError(f"--branches must be >= 1, got {branches}")
     cfg = CollectConfig(env=env, policy=policy, task=task, ood=ood, noise_scale=noise_scale,
-                        random_prob=random_prob, max_steps=max_steps)
+                        random_prob=random_prob, max_steps=max_steps, branches=branches or 0,
+                        branch_every=branch_every, branch_horizon=branch_horizon,
+                        policy_run=None if policy_run is None else str(policy_run))
     get_world(env).check_config(cfg)  # fail on bad input before the progress bar starts
     with collect_progress(len(seed_list)) as on_episode:
         report = run_collect(cfg, seed_list, out, workers=workers, episodes_per_shard=episodes_per_shard,
@@ -74,6 +87,9 @@ def collect(
         f"collected {report.collected} episodes ({report.skipped} already there) into {out}: "
         f"{report.steps} steps in {report.wall_s:.1f} s = {report.steps_per_s:.1f} steps/s, "
         f"success {report.successes}/{report.collected}, rendering {100 * report.render_share:.0f}% of episode time")
+    if report.branches:
+        out_console.print(f"branches: {report.branches} chunks, {report.branch_states} branch states at "
+                          f"{report.branch_states_per_s:.0f} states/s per worker")
 
 
 # --- commands of the design that later issues build ----------------------------------------------

@@ -7,7 +7,7 @@ import os
 import re
 import signal
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -36,6 +36,9 @@ class CollectReport:
     collected: int = 0
     successes: int = 0  # among the episodes collected by this run
     steps: int = 0
+    branches: int = 0  # counterfactual branches rolled out by this run
+    branch_states: int = 0  # their simulated steps
+    branch_s: float = 0.0  # summed over workers
     wall_s: float = 0.0
     episode_s: float = 0.0  # summed over workers
     render_s: float = 0.0
@@ -46,6 +49,11 @@ class CollectReport:
     @property
     def steps_per_s(self) -> float:
         return self.steps / self.wall_s if self.wall_s > 0 else 0.0
+
+    @property
+    def branch_states_per_s(self) -> float:
+        """Branch steps simulated per second of branching (per worker)."""
+        return self.branch_states / self.branch_s if self.branch_s > 0 else 0.0
 
     @property
     def render_share(self) -> float:
@@ -59,6 +67,22 @@ class CollectReport:
 # --- worker side -------------------------------------------------------------------------------
 
 _WORLD_CACHE: dict[str, Any] = {}
+_PROPOSERS: dict[str, Any] = {}
+
+
+def _proposer(cfg: CollectConfig) -> Any:
+    """The base-policy proposer of ``--policy diffusion`` (loaded once per worker)."""
+    if not cfg.policy_run:
+        return None
+    p = _PROPOSERS.get(cfg.policy_run)
+    if p is None:
+        import torch
+
+        from swmctl.policies.proposer import load_proposer
+
+        torch.set_num_threads(1)  # collect workers run side by side
+        p = _PROPOSERS[cfg.policy_run] = load_proposer(cfg.policy_run, cfg.env, cfg.branch_horizon)
+    return p
 
 
 def _worker_init() -> None:
@@ -74,10 +98,14 @@ def _run_one(job: tuple[dict[str, Any], int, str]) -> dict[str, Any]:
     world = _WORLD_CACHE.get(cfg.env)
     if world is None:
         world = _WORLD_CACHE[cfg.env] = get_world(cfg.env)
-    ep, timings = world.collect_episode(cfg, seed)
+    proposer = _proposer(cfg)
+    ep, timings = (world.collect_episode(cfg, seed, proposer=proposer) if proposer is not None
+                   else world.collect_episode(cfg, seed))
     write_episode_file(Path(staging) / f"ep_{seed:07d}.hdf5", ep)
     return {"seed": seed, "success": bool(ep.attrs.get("success", False)), "steps": ep.num_steps,
-            "total": timings.total, "render": timings.render, "physics": timings.physics}
+            "total": timings.total, "render": timings.render, "physics": timings.physics,
+            "branches": len(ep.branches) if ep.branches is not None else 0,
+            "branch_states": timings.branch_states, "branch_s": timings.branch}
 
 
 # --- parent side -------------------------------------------------------------------------------
@@ -144,6 +172,11 @@ def collect(
         raise SwmctlError("no seeds to collect")
     world = get_world(cfg.env)
     cfg = world.check_config(cfg)
+    if cfg.policy_run:
+        from swmctl.policies.proposer import resolve_policy_checkpoint
+
+        resolve_policy_checkpoint(cfg.policy_run)  # a missing run is a one-line error now, not in a worker
+        cfg = replace(cfg, policy_run=os.path.realpath(cfg.policy_run))
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SwmctlError(f"--out {out} exists and is not a folder")
@@ -179,6 +212,9 @@ def collect(
         report.episode_s += res["total"]
         report.render_s += res["render"]
         report.physics_s += res["physics"]
+        report.branches += res.get("branches", 0)
+        report.branch_states += res.get("branch_states", 0)
+        report.branch_s += res.get("branch_s", 0.0)
         report.seed_success[res["seed"]] = res["success"]
         report.wall_s = time.perf_counter() - t0
         pending.append(out / STAGING / f"ep_{res['seed']:07d}.hdf5")
@@ -218,5 +254,5 @@ def collect(
 
 
 def _describe(cfg: dict[str, Any]) -> str:
-    keys = ("env", "policy", "task", "ood")
+    keys = ("env", "policy", "task", "ood", "branches", "branch_every", "branch_horizon")
     return ", ".join(f"{k}={cfg.get(k)}" for k in keys)

@@ -22,7 +22,7 @@ from typing import Any, Iterator
 import h5py
 import numpy as np
 
-from swmctl.data.episode import Episode
+from swmctl.data.episode import BranchSet, Episode
 from swmctl.errors import SwmctlError
 from swmctl.utils.io import atomic_path, write_json_atomic
 
@@ -61,6 +61,29 @@ def write_episode_group(group: h5py.Group, ep: Episode) -> None:
     group.attrs["meta_json"] = json.dumps(attrs, default=_json_default)
     for k, v in attrs.items():
         group.attrs[k] = _attr_value(v)
+    if ep.branches is not None and len(ep.branches):
+        write_branches(group.create_group("branches"), ep.branches)
+
+
+def write_branches(group: h5py.Group, br: BranchSet) -> None:
+    """``branches/{start, kind, actions, states/<key>}`` plus the kind names (JSON attribute)."""
+    group.create_dataset("start", data=br.start)
+    group.create_dataset("kind", data=br.kind)
+    group.create_dataset("actions", data=br.actions, compression="gzip", compression_opts=4)
+    states = group.create_group("states")
+    for k, v in br.states.items():
+        states.create_dataset(k, data=v, compression="gzip", compression_opts=4)
+    group.attrs["kinds"] = json.dumps(list(br.kinds))
+
+
+def read_branches(group: h5py.Group) -> BranchSet | None:
+    """The episode group's branches, or None when it has none."""
+    if "branches" not in group:
+        return None
+    g = group["branches"]
+    return BranchSet(start=g["start"][()], kind=g["kind"][()], actions=g["actions"][()],
+                     states={k: g["states"][k][()] for k in g["states"]},
+                     kinds=tuple(json.loads(g.attrs["kinds"])))
 
 
 def _json_default(o: Any) -> Any:
@@ -71,12 +94,13 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def read_episode_group(group: h5py.Group, with_rgb: bool = True) -> Episode:
+def read_episode_group(group: h5py.Group, with_rgb: bool = True, with_branches: bool = True) -> Episode:
     meta = json.loads(group.attrs["meta_json"])
     actions = group["actions"][()]
     rgb = group["obs/rgb"][()] if with_rgb else np.zeros((len(actions) + 1, 1, 1, 3), np.uint8)
     states = {k: group["states"][k][()] for k in group["states"]}
-    return Episode(seed=int(meta["seed"]), rgb=rgb, actions=actions, states=states, attrs=meta)
+    return Episode(seed=int(meta["seed"]), rgb=rgb, actions=actions, states=states, attrs=meta,
+                   branches=read_branches(group) if with_branches else None)
 
 
 def write_episode_file(path: str | os.PathLike, ep: Episode) -> None:
@@ -168,8 +192,12 @@ class TrajectoryStore:
             raise SwmctlError(f"seed {seed} is not in the collection {self.root}")
         return self._file(ref.file)["data"][ref.demo]
 
-    def load(self, seed: int, with_rgb: bool = True) -> Episode:
-        return read_episode_group(self.group(seed), with_rgb=with_rgb)
+    def load(self, seed: int, with_rgb: bool = True, with_branches: bool = True) -> Episode:
+        return read_episode_group(self.group(seed), with_rgb=with_rgb, with_branches=with_branches)
+
+    def branches(self, seed: int) -> BranchSet | None:
+        """The counterfactual branches of one episode (None if it was collected without)."""
+        return read_branches(self.group(seed))
 
     def frames(self, seed: int, index: int | slice | np.ndarray) -> np.ndarray:
         """Read some frames of one episode without loading the rest."""

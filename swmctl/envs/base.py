@@ -25,6 +25,13 @@ class CollectConfig:
     noise_scale: float | None = None  # noisy expert: Gaussian action noise (None = world default)
     random_prob: float | None = None  # noisy expert: probability of a uniform random action
     max_steps: int | None = None  # None = the world's episode length
+    # Counterfactual branches: every ``branch_every`` trunk steps, ``branches`` alternative chunks
+    # of ``branch_horizon`` actions are rolled out from the saved simulator state (physics only),
+    # then the state is restored and the trunk goes on unchanged.
+    branches: int = 0
+    branch_every: int = 4
+    branch_horizon: int = 16
+    policy_run: str | None = None  # --policy diffusion: the base-policy run folder
     extra: dict[str, Any] = field(default_factory=dict)  # world-specific options
 
     def to_dict(self) -> dict[str, Any]:
@@ -34,6 +41,21 @@ class CollectConfig:
     def from_dict(cls, d: dict[str, Any]) -> "CollectConfig":
         return cls(**d)
 
+    def check_branches(self) -> None:
+        """One-line errors for branch options that cannot work (shared by every world)."""
+        from swmctl.errors import SwmctlError
+
+        for name in ("branches", "branch_every", "branch_horizon"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise SwmctlError(f"--{name.replace('_', '-')} must be an integer, got {v!r}")
+        if self.branches < 0:
+            raise SwmctlError(f"--branches must be >= 1 (or 0 for none), got {self.branches}")
+        if self.branches and self.branch_every <= 0:
+            raise SwmctlError(f"--branch-every must be >= 1, got {self.branch_every}")
+        if self.branches and self.branch_horizon <= 0:
+            raise SwmctlError(f"--branch-horizon must be >= 1, got {self.branch_horizon}")
+
 
 @dataclass
 class EpisodeTimings:
@@ -42,6 +64,8 @@ class EpisodeTimings:
     total: float = 0.0
     render: float = 0.0
     physics: float = 0.0
+    branch: float = 0.0  # rolling out counterfactual branches (physics and their controllers)
+    branch_states: int = 0  # simulated branch steps
 
 
 class World(Protocol):

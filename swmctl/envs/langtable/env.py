@@ -91,8 +91,7 @@ class LangTableEnv(gym.Env):
 
     # -- privileged state -------------------------------------------------------------------
     def state(self) -> dict[str, np.ndarray]:
-        xy, yaw, _ = self.scene.block_poses()
-        return {"peg_xy": self.scene.peg_xy(), "block_xy": xy, "block_yaw": yaw}
+        return scene_state(self.scene)
 
     def _info(self) -> dict[str, Any]:
         st = self.state()
@@ -104,6 +103,12 @@ class LangTableEnv(gym.Env):
         info["step"] = self._steps
         info["success"] = False
         return info
+
+
+def scene_state(scene: S.Scene) -> dict[str, np.ndarray]:
+    """The privileged state of a scene: peg xy, block xy and yaw."""
+    xy, yaw, _ = scene.block_poses()
+    return {"peg_xy": scene.peg_xy(), "block_xy": xy, "block_yaw": yaw}
 
 
 def _spawn_bounds() -> tuple[np.ndarray, np.ndarray]:

@@ -8,6 +8,7 @@ held ~8 mm above the table by a fixed constraint whose pivot is interpolated ove
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass
 
@@ -151,6 +152,34 @@ class Scene:
                                 maxForce=PEG_MAX_FORCE, physicsClientId=c)
             pb.stepSimulation(physicsClientId=c)
         self.timers.physics += time.perf_counter() - t0
+
+    # -- counterfactual branches -------------------------------------------------------------
+    def save_state(self) -> tuple[int, np.ndarray]:
+        """Snapshot the simulation (bodies, velocities, contacts) and the peg target, in memory."""
+        return pb.saveState(physicsClientId=self.client), self.target.copy()
+
+    def restore_state(self, snapshot: tuple[int, np.ndarray]) -> None:
+        """Return to a :meth:`save_state` snapshot (it stays valid for further restores)."""
+        pb.restoreState(stateId=snapshot[0], physicsClientId=self.client)
+        self.target = snapshot[1].copy()
+
+    def discard_state(self, snapshot: tuple[int, np.ndarray]) -> None:
+        pb.removeState(snapshot[0], physicsClientId=self.client)
+
+    def copy_state_from(self, other: "Scene", path: str) -> None:
+        """Make this scene's simulation state that of ``other`` (built with the same bodies).
+
+        Stepping a client and restoring it leaves float-level traces in Bullet's caches (the
+        trunk then differs by ~1e-7 m from a run without branches), so branches run in a second
+        client that is synced through a .bullet file; the trunk's client is only read. ``path``
+        must be new for every call: pybullet caches a loaded file by its name.
+        """
+        pb.saveBullet(path, physicsClientId=other.client)
+        try:
+            pb.restoreState(fileName=path, physicsClientId=self.client)
+        finally:
+            os.unlink(path)
+        self.target = other.target.copy()
 
     # -- reading ----------------------------------------------------------------------------
     def peg_xy(self) -> np.ndarray:

@@ -14,11 +14,19 @@ from swmctl.envs.langtable import scene as S
 from swmctl.envs.langtable.blocks import BLOCK_HEIGHT, display_name
 from swmctl.envs.langtable.env import EPISODE_STEPS, LangTableEnv
 from swmctl.envs.langtable.oracles import RANDOM_LIMIT, NoisyPolicy, PlayPolicy, Policy, RandomPolicy, TaskOracle
+from swmctl.envs.langtable.branches import BranchRoller, stack_branches
 from swmctl.envs.langtable.tasks import block_set_for, parse_task
 from swmctl.errors import SwmctlError
+from swmctl.data.saqa.families_langtable import TOUCH_DIST
 
 DEFAULT_NOISE_SCALE = 0.01
 DEFAULT_RANDOM_PROB = 0.1
+DEFAULT_POLICY_NOISE = 0.003  # --policy diffusion: Gaussian noise on the executed actions
+POLICY_EXECUTE = 4  # --policy diffusion: actions executed per proposed chunk (the planner's loop)
+# Expert pushes succeed at a centre distance of 0.075 m, but the task spec's main question asks
+# "touching" (< 0.05 m): after success an expert push episode goes on (the oracle aims at 0.05 m)
+# until the blocks touch, for at most this many steps, so "touching: yes after a push" is in the data.
+CONTACT_EXTRA_STEPS = 20
 
 
 def make_policy(cfg: CollectConfig) -> Policy:
@@ -35,7 +43,7 @@ def make_policy(cfg: CollectConfig) -> Policy:
 
 class LangTableWorld:
     name = "langtable"
-    policies = ("expert", "noisy", "random", "play")
+    policies = ("expert", "noisy", "random", "play", "diffusion")
 
     def __init__(self) -> None:
         self._envs: dict[tuple, LangTableEnv] = {}
@@ -43,13 +51,22 @@ class LangTableWorld:
     def check_config(self, cfg: CollectConfig) -> CollectConfig:
         if cfg.policy not in self.policies:
             raise SwmctlError(f"unknown policy {cfg.policy!r} for langtable: choose one of {', '.join(self.policies)}")
-        if cfg.policy in ("expert", "noisy") and not cfg.task:
+        if cfg.policy in ("expert", "noisy", "diffusion") and not cfg.task:
             raise SwmctlError(f"--policy {cfg.policy} needs --task (e.g. push_red_moon_to_blue_cube)")
+        cfg.check_branches()
+        if cfg.policy == "diffusion" and not cfg.policy_run:
+            raise SwmctlError("--policy diffusion needs --policy-run RUN_DIR (a base policy made by "
+                              "'swmctl train --kind policy')")
+        if cfg.policy != "diffusion" and cfg.policy_run:
+            raise SwmctlError(f"--policy-run only applies to --policy diffusion, not {cfg.policy}")
         if cfg.task:
             block_set_for(parse_task(cfg.task), cfg.ood)
         noise = DEFAULT_NOISE_SCALE if cfg.noise_scale is None else float(cfg.noise_scale)
         prob = DEFAULT_RANDOM_PROB if cfg.random_prob is None else float(cfg.random_prob)
-        if cfg.policy != "noisy":
+        if cfg.policy == "diffusion":
+            noise = DEFAULT_POLICY_NOISE if cfg.noise_scale is None else float(cfg.noise_scale)
+            prob = 0.0
+        elif cfg.policy != "noisy":
             noise, prob = 0.0, 0.0
         if not (np.isfinite(noise) and noise >= 0):
             raise SwmctlError(f"--noise-scale must be a finite number >= 0, got {cfg.noise_scale}")
@@ -86,25 +103,81 @@ class LangTableWorld:
                                                  terminate_on_success=cfg.policy != "play")
         return env
 
-    def collect_episode(self, cfg: CollectConfig, seed: int) -> tuple[Episode, EpisodeTimings]:
+    def collect_episode(self, cfg: CollectConfig, seed: int, proposer: Any = None) -> tuple[Episode, EpisodeTimings]:
+        """One trunk episode (and its branches when ``cfg.branches``); ``proposer`` (a
+        :class:`~swmctl.policies.proposer.PolicyProposer`) drives ``--policy diffusion``."""
         t0 = time.perf_counter()
         env = self._env(cfg)
         env.scene.timers = S.SceneTimers()
-        policy = make_policy(cfg)
+        diffusion = cfg.policy == "diffusion"
+        if diffusion and proposer is None:
+            raise SwmctlError("--policy diffusion needs a base-policy proposer")
+        policy = None if diffusion else make_policy(cfg)
         obs, info = env.reset(seed=seed)
-        # The policy's randomness is its own stream, derived from the seed (not the env's).
-        policy.reset(info, np.random.default_rng([seed, 1]))
+        # The policy's randomness is its own stream, derived from the seed (not the env's);
+        # branches draw from another stream, so the trunk is the same with or without them.
+        rng = np.random.default_rng([seed, 1])
+        branch_rng = np.random.default_rng([seed, 2])
+        gen = None
+        if diffusion:
+            import torch
+
+            gen = torch.Generator().manual_seed(int(seed))
+            proposer.reset()
+            proposer.observe(obs, info)
+        else:
+            policy.reset(info, rng)
+        roller = None
+        if cfg.branches:
+            propose = (lambda n: proposer.propose(n, gen)) if diffusion else None
+            roller = BranchRoller(env, cfg.branches, cfg.branch_horizon, propose)
         frames, actions, states = [obs], [], [env.state()]
+        b_start: list[int] = []
+        b_kind: list[int] = []
+        b_act: list[np.ndarray] = []
+        b_states: list[dict[str, np.ndarray]] = []
+        b_time, b_steps = 0.0, 0
         success = bool(info["success"])
-        for _ in range(cfg.max_steps):
-            a = np.clip(policy.act(info), -0.03, 0.03).astype(np.float32)
+        push_final = env.task is not None and env.task.subgoals[-1].kind == "push"
+        extra = 0
+        chunk: list[np.ndarray] = []
+        for step in range(cfg.max_steps):
+            if roller is not None and step % cfg.branch_every == 0:
+                tb = time.perf_counter()
+                a_list, s_list, k_list, n = roller.roll(step, policy, info, branch_rng)
+                b_start += [step] * len(a_list)
+                b_kind += k_list
+                b_act += a_list
+                b_states += s_list
+                b_steps += n
+                b_time += time.perf_counter() - tb
+            if diffusion:
+                if not chunk:
+                    chunk = list(proposer.propose(1, gen)[0][:POLICY_EXECUTE])
+                a = chunk.pop(0) + rng.normal(0.0, cfg.noise_scale, 2)
+            else:
+                a = policy.act(info)
+            a = np.clip(a, -0.03, 0.03).astype(np.float32)
             obs, _, terminated, truncated, info = env.step(a)
+            if diffusion:
+                proposer.observe(obs, info)
             actions.append(a)
             frames.append(obs)
             states.append(env.state())
             success = success or bool(info["success"])
+            if success and push_final and cfg.policy in ("expert", "noisy") and not truncated:
+                # go on until the pushed blocks touch (see CONTACT_EXTRA_STEPS)
+                g = env.task.subgoals[-1]
+                xy, names = info["block_xy"], list(env.block_names)
+                touching = np.linalg.norm(xy[names.index(g.block)] - xy[names.index(g.other)]) < TOUCH_DIST
+                if touching or extra >= CONTACT_EXTRA_STEPS:
+                    break
+                extra += 1
+                continue
             if terminated or truncated:
                 break
+        if roller is not None:
+            roller.close()
         ep = Episode(
             seed=seed,
             rgb=np.stack(frames),
@@ -114,9 +187,10 @@ class LangTableWorld:
                    "block_set": env.block_set, "block_names": list(env.block_names), "ood": cfg.ood,
                    "task_spec": info["task"], "noise_scale": cfg.noise_scale, "random_prob": cfg.random_prob,
                    "control_hz": 10},
+            branches=stack_branches(b_start, b_kind, b_act, b_states),
         )
         timings = EpisodeTimings(total=time.perf_counter() - t0, render=env.scene.timers.render,
-                                 physics=env.scene.timers.physics)
+                                 physics=env.scene.timers.physics, branch=b_time, branch_states=b_steps)
         return ep, timings
 
 
