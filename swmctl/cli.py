@@ -112,6 +112,10 @@ def make_saqa(
     test_fraction: Optional[float] = typer.Option(None, help="Held-out fraction of seeds (fixed per-seed hash)."),
     stats_split: str = typer.Option("train", help="Split the --stats tables show: train | test | ood | all."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+    branches: bool = typer.Option(True, "--branches/--no-branches", help="Also ask about the collections' "
+                                  "counterfactual branches (grouped: one start and question, several chunks)."),
+    branch_horizons: int = typer.Option(3, help="Horizons per branch point: the full chunk, its half, then "
+                                        "random ones."),
 ) -> None:
     """Build a state-action-question-answer dataset from collected trajectories.
 
@@ -121,7 +125,7 @@ def make_saqa(
 
     run_make_saqa(data_dir or [], out, horizons=horizons, max_horizon=max_horizon, seed=seed, stats=stats,
                   per_family=per_family, balance=balance, test_seeds=test_seeds, test_fraction=test_fraction,
-                  stats_split=stats_split, progress=progress)
+                  stats_split=stats_split, progress=progress, branches=branches, branch_horizons=branch_horizons)
 
 
 @app.command()

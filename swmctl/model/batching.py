@@ -56,6 +56,9 @@ class Batch:
     target_now: torch.Tensor  # (Q, R + 1, 2)
     target_future: torch.Tensor  # (Q, R + 1, 2)
     target_mask: torch.Tensor  # (Q, R + 1) bool
+    # Rows with the same non-negative id ask one question about one start frame after different
+    # counterfactual branches (the pairs of the ranking loss and metrics); -1 elsewhere.
+    pair_group: torch.Tensor | None = None  # (Q,)
 
     def to(self, device: torch.device | str) -> "Batch":
         """The batch with its tensors on ``device`` (the network's, e.g. a GPU under accelerate)."""
@@ -83,6 +86,14 @@ class EpisodeCache:
         ep = {"rgb": resize_frames(episode.rgb, self.image_size), "actions": episode.actions,
               "positions": world.image_positions(episode.states, episode.attrs),
               "names": world.object_names(episode.attrs)}
+        br = episode.branches
+        if br is not None and len(br):
+            # every branch's object positions, from its states laid end to end on one time axis
+            b, h1 = len(br), br.horizon + 1
+            flat = {k: v.reshape(b * h1, *v.shape[2:]) for k, v in br.states.items()}
+            pos = world.image_positions(flat, episode.attrs)
+            ep["branch_actions"] = br.actions
+            ep["branch_positions"] = pos.reshape(b, h1, *pos.shape[1:])
         self._cache[key] = ep
         if len(self._cache) > self.capacity:
             self._cache.popitem(last=False)
@@ -94,7 +105,7 @@ class GroupedBatcher:
 
     def __init__(self, ds: SaqaDataset, tokenizer, action_stats: ActionStats, image_size: tuple[int, int],
                  max_actions: int, n_roles: int = 2, images: int = 16, questions_per_image: int = 16,
-                 balance: bool = True, seed: int = 0, max_question_len: int = 32):
+                 balance: bool = True, seed: int = 0, max_question_len: int = 32, branch_group_prob: float = 0.0):
         if len(ds) == 0:
             raise SwmctlError(f"the {ds.split} split of {ds.root} has no rows")
         self.ds, self.tok, self.stats = ds, tokenizer, action_stats
@@ -114,11 +125,53 @@ class GroupedBatcher:
         self.group_p = gw / gw.sum()
         self._mentions: dict[tuple[str, tuple[str, ...]], list[int]] = {}
         self._questions = ds.table["question"]
+        self.branch_group_prob = float(branch_group_prob)
+        self._index_question_groups(key, w)
+
+    def _index_question_groups(self, key: np.ndarray, w: np.ndarray) -> None:
+        """Question groups of branch rows (one start, horizon and question; several branches),
+        sorted by start frame so that each frame's groups are a contiguous range."""
+        rows = np.flatnonzero(self.ds.groups >= 0)
+        qkey = key[rows]
+        order = np.lexsort((self.ds.groups[rows], qkey))
+        rows, qkey = rows[order], qkey[order]
+        grp = self.ds.groups[rows]
+        cut = np.flatnonzero((np.diff(qkey) != 0) | (np.diff(grp) != 0)) + 1 if len(rows) else np.zeros(0, int)
+        starts = np.concatenate([[0], cut]).astype(np.int64) if len(rows) else np.zeros(0, np.int64)
+        self.qg_rows, self.qg_start = rows, starts
+        self.qg_end = np.append(starts[1:], len(rows)).astype(np.int64)
+        self.qg_key = qkey[starts] if len(rows) else np.zeros(0, np.int64)
+        self.qg_weight = np.add.reduceat(w[rows], starts) if len(rows) else np.zeros(0)
+        image_keys = key[self.order[self.group_start]]
+        self.group_qg = np.stack([np.searchsorted(self.qg_key, image_keys, "left"),
+                                  np.searchsorted(self.qg_key, image_keys, "right")], 1)
+
+    def _question_group_rows(self, g: int) -> np.ndarray | None:
+        """``k`` rows made of whole question groups of image group ``g`` (None if it has none)."""
+        lo, hi = self.group_qg[g]
+        if hi <= lo:
+            return None
+        w = self.qg_weight[lo:hi]
+        picks = self.rng.choice(hi - lo, size=hi - lo, replace=False, p=w / w.sum())
+        out: list[np.ndarray] = []
+        n = 0
+        for q in picks:
+            a, b = self.qg_start[lo + q], self.qg_end[lo + q]
+            out.append(self.qg_rows[a:b])
+            n += b - a
+            if n >= self.k:
+                break
+        return np.concatenate(out)[: self.k]
 
     def _rows(self) -> list[np.ndarray]:
         groups = self.rng.choice(len(self.group_start), size=self.images, p=self.group_p)
         out = []
         for g in groups:
+            if self.branch_group_prob and self.rng.random() < self.branch_group_prob:
+                rows = self._question_group_rows(int(g))
+                if rows is not None:
+                    out.append(rows)
+                    continue
             a, b = self.group_start[g], self.group_end[g]
             w = self.row_weight[a:b]
             out.append(self.order[a + self.rng.choice(b - a, size=self.k, p=w / w.sum())])
@@ -139,7 +192,7 @@ class GroupedBatcher:
         """The batch of the given row indices, one array per start frame (all rows of an array
         must share their collection, seed and start)."""
         ds = self.ds
-        imgs, idx, questions, acts, labels, fams, hs, tn, tf, tm = [], [], [], [], [], [], [], [], [], []
+        imgs, idx, questions, acts, labels, fams, hs, tn, tf, tm, pg = [], [], [], [], [], [], [], [], [], [], []
         for b, rows in enumerate(groups):
             r0 = rows[0]
             ep = self.cache.get(int(ds.collections[r0]), int(ds.seeds[r0]))
@@ -149,9 +202,20 @@ class GroupedBatcher:
             for r in rows:
                 h = int(ds.horizons[r])
                 q = str(self._questions[int(r)].as_py())
+                br = int(ds.branch_ids[r])
                 idx.append(b)
                 questions.append(q)
-                acts.append(ep["actions"][start:start + h])
+                grp = int(ds.groups[r])
+                pg.append(b * (1 << 24) + grp if grp >= 0 else -1)
+                if br >= 0:  # a counterfactual branch of this start frame
+                    if "branch_actions" not in ep:
+                        raise SwmctlError(f"row {int(r)} refers to branch {br} of seed {int(ds.seeds[r])}, "
+                                          "whose episode has no branches")
+                    acts.append(ep["branch_actions"][br, :h])
+                    fpos = ep["branch_positions"][br, h]
+                else:
+                    acts.append(ep["actions"][start:start + h])
+                    fpos = pos[start + h]
                 labels.append(bool(ds.answers[r]))
                 fams.append(ds.family_names[ds.family_codes[r]])
                 hs.append(h)
@@ -161,8 +225,8 @@ class GroupedBatcher:
                 mask = np.zeros(self.n_roles + 1, bool)
                 for k, o in enumerate(objs):
                     j = pos.shape[1] - 1 if o == ROBOT else o
-                    now[k], fut[k], mask[k] = pos[start, j], pos[start + h, j], True
-                now[-1], fut[-1], mask[-1] = pos[start, -1], pos[start + h, -1], True
+                    now[k], fut[k], mask[k] = pos[start, j], fpos[j], True
+                now[-1], fut[-1], mask[-1] = pos[start, -1], fpos[-1], True
                 tn.append(now)
                 tf.append(fut)
                 tm.append(mask)
@@ -180,4 +244,5 @@ class GroupedBatcher:
             image_index=torch.tensor(idx), input_ids=enc["input_ids"], attention_mask=enc["attention_mask"].bool(),
             actions=actions, action_mask=torch.from_numpy(amask), labels=torch.tensor(labels, dtype=torch.long),
             families=fams, horizons=torch.tensor(hs), target_now=torch.from_numpy(np.stack(tn)),
-            target_future=torch.from_numpy(np.stack(tf)), target_mask=torch.from_numpy(np.stack(tm)))
+            target_future=torch.from_numpy(np.stack(tf)), target_mask=torch.from_numpy(np.stack(tm)),
+            pair_group=torch.tensor(pg, dtype=torch.long))

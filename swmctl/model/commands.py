@@ -68,8 +68,13 @@ def run_eval_only(model: Path | None, saqa: Path | None, json_out: bool) -> None
     if json_out:
         print(json.dumps({k: v.to_dict() for k, v in reports.items()}, indent=2))
         return
+    from swmctl.model.metrics import RankReport
+
     console = Console()
     for split, rep in reports.items():
+        if isinstance(rep, RankReport):
+            _print_ranking(console, split, rep)
+            continue
         t = Table(title=f"{split}: {rep.n} questions, accuracy {rep.accuracy:.3f}, balanced {rep.balanced_accuracy:.3f}, "
                   f"ECE {rep.ece:.3f}, yes-rate {rep.yes_rate:.2f}", title_justify="left")
         t.add_column("family")
@@ -79,6 +84,25 @@ def run_eval_only(model: Path | None, saqa: Path | None, json_out: bool) -> None
             t.add_row(f, f"{rep.per_family[f]:.3f}", f"{rep.per_family_balanced[f]:.3f}")
         console.print(t)
         console.print("per horizon: " + ", ".join(f"{k} {v:.3f}" for k, v in rep.per_bucket.items()))
+
+
+def _print_ranking(console: Console, split: str, rep: Any) -> None:
+    """The within-start ranking table of :func:`swmctl.model.metrics.evaluate_ranking`."""
+    t = Table(title=f"{split}: {rep.groups} branch question groups, {rep.rows} rows; within-start AUC "
+              f"{rep.mean_auc:.3f} (fine spread {rep.mean_auc_fine:.3f}); branch accuracy "
+              f"{rep.accuracy.get('all', float('nan')):.3f}, shuffled actions "
+              f"{rep.shuffled_accuracy.get('all', float('nan')):.3f}", title_justify="left")
+    for c in ("family", "AUC", "pairs", "AUC fine", "AUC policy", "accuracy", "shuffled", "drop"):
+        t.add_column(c, justify="left" if c == "family" else "right")
+
+    def fmt(d: dict, f: str) -> str:
+        return f"{d[f]:.3f}" if f in d else "-"
+
+    for f in sorted(k for k in rep.accuracy if k != "all"):
+        drop = rep.accuracy[f] - rep.shuffled_accuracy[f] if f in rep.shuffled_accuracy else float("nan")
+        t.add_row(f, fmt(rep.auc, f), str(rep.pairs.get(f, 0)), fmt(rep.auc_fine, f), fmt(rep.auc_policy, f),
+                  fmt(rep.accuracy, f), fmt(rep.shuffled_accuracy, f), f"{drop:+.3f}")
+    Console(width=max(console.width, 130)).print(t)  # wider than 80 columns: do not truncate names
 
 
 def load_image(path: Path) -> np.ndarray:

@@ -12,6 +12,7 @@ from swmctl.data.saqa import SaqaDataset
 from swmctl.data.saqa.stats import BUCKET_LABELS, bucket_of
 from swmctl.model.batching import GroupedBatcher
 from swmctl.model.swm import SemanticWorldModel
+from swmctl.errors import SwmctlError
 
 
 def expected_calibration_error(p_yes: np.ndarray, labels: np.ndarray, bins: int = 10) -> float:
@@ -66,12 +67,16 @@ def report(p_yes: np.ndarray, labels: np.ndarray, families: np.ndarray, horizons
 @torch.no_grad()
 def evaluate(model: SemanticWorldModel, ds: SaqaDataset, max_rows: int = 4096, seed: int = 0,
              questions_per_image: int = 8) -> QAReport:
-    """Accuracy on up to ``max_rows`` rows of ``ds``, drawn uniformly (the natural answer mix)."""
+    """Accuracy on up to ``max_rows`` trunk rows of ``ds`` (the recorded episodes' own actions;
+    branch rows are measured by :func:`evaluate_ranking`), drawn uniformly (the natural answer mix)."""
     batcher = GroupedBatcher(ds, model.tokenizer, model.action_stats, tuple(model.config.image_size),
                              model.config.max_actions, n_roles=model.config.n_roles, balance=False, seed=seed,
                              max_question_len=model.config.max_question_len)
     rng = np.random.default_rng(seed)
-    rows = np.sort(rng.choice(len(ds), size=min(max_rows, len(ds)), replace=False))
+    trunk = np.flatnonzero(ds.branch_ids < 0)
+    if len(trunk) == 0:
+        raise SwmctlError(f"the {ds.split} split of {ds.root} has no trunk rows to measure accuracy on")
+    rows = np.sort(rng.choice(trunk, size=min(max_rows, len(trunk)), replace=False))
     # group rows that share a start frame so each frame is encoded once
     key = batcher.key[rows]
     order = np.argsort(key, kind="stable")
@@ -89,3 +94,129 @@ def evaluate(model: SemanticWorldModel, ds: SaqaDataset, max_rows: int = 4096, s
         f_all.extend(b.families)
         h_all.append(b.horizons.cpu().numpy())
     return report(np.concatenate(p_all), np.concatenate(y_all), np.array(f_all, dtype=object), np.concatenate(h_all))
+
+
+# --- ranking of action chunks from one start (counterfactual branch groups) -----------------------
+
+# Branch kinds that make a policy-like spread of chunks (the oracle's continuation, with noise),
+# and base-policy samples: the fine scale at which a planner's candidates differ.
+FINE_KINDS = ("oracle", "oracle_noise")
+POLICY_KINDS = ("policy",)
+
+
+@dataclass
+class RankReport:
+    """Within-start ranking of action chunks, per family, on held-out branch groups.
+
+    ``auc``: P(p_yes of a yes-branch > p_yes of a no-branch of the same start and question)
+    (ties count half): 0.5 for a model that ignores the actions, 1.0 for a perfect ranking.
+    ``auc_fine`` / ``auc_policy``: the same over pairs of fine-spread / base-policy branches only.
+    ``accuracy`` on the branch rows and ``shuffled_accuracy`` with each row's actions swapped for
+    another row's of the same horizon (the drop is what the model reads from the actions).
+    """
+
+    groups: int
+    rows: int
+    auc: dict[str, float] = field(default_factory=dict)
+    pairs: dict[str, int] = field(default_factory=dict)
+    auc_fine: dict[str, float] = field(default_factory=dict)
+    pairs_fine: dict[str, int] = field(default_factory=dict)
+    auc_policy: dict[str, float] = field(default_factory=dict)
+    pairs_policy: dict[str, int] = field(default_factory=dict)
+    accuracy: dict[str, float] = field(default_factory=dict)
+    shuffled_accuracy: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def mean_auc(self) -> float:
+        return float(np.mean(list(self.auc.values()))) if self.auc else float("nan")
+
+    @property
+    def mean_auc_fine(self) -> float:
+        return float(np.mean(list(self.auc_fine.values()))) if self.auc_fine else float("nan")
+
+    def to_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["mean_auc"], d["mean_auc_fine"] = self.mean_auc, self.mean_auc_fine
+        return d
+
+
+def group_auc(p_yes: np.ndarray, labels: np.ndarray, group: np.ndarray,
+              mask: np.ndarray | None = None) -> tuple[float, int]:
+    """Pooled within-group AUC over (yes, no) pairs of the same group (rows with ``mask``)."""
+    wins, n = 0.0, 0
+    keep = np.ones(len(p_yes), bool) if mask is None else np.asarray(mask, bool)
+    p_yes, labels, group = np.asarray(p_yes)[keep], np.asarray(labels, bool)[keep], np.asarray(group)[keep]
+    order = np.argsort(group, kind="stable")
+    p_yes, labels, group = p_yes[order], labels[order], group[order]
+    cuts = np.flatnonzero(np.diff(group)) + 1
+    for sl in np.split(np.arange(len(group)), cuts):
+        y, no = p_yes[sl][labels[sl]], p_yes[sl][~labels[sl]]
+        if len(y) and len(no):
+            d = y[:, None] - no[None, :]
+            wins += float((d > 0).sum() + 0.5 * (d == 0).sum())
+            n += d.size
+    return (wins / n if n else float("nan")), n
+
+
+def _shuffle_same_horizon(actions: torch.Tensor, mask: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
+    """Each row's actions replaced by another row's of the same length (a random permutation)."""
+    lengths = mask.sum(1).cpu().numpy()
+    perm = np.arange(len(lengths))
+    for h in np.unique(lengths):
+        idx = np.flatnonzero(lengths == h)
+        perm[idx] = rng.permutation(idx)
+    return actions[torch.from_numpy(perm).to(actions.device)]
+
+
+@torch.no_grad()
+def evaluate_ranking(model: SemanticWorldModel, ds: SaqaDataset, max_groups: int = 4000, seed: int = 0,
+                     shuffle: bool = True) -> RankReport | None:
+    """:class:`RankReport` on up to ``max_groups`` question groups of branch rows of ``ds``
+    (None when ``ds`` has no branch rows)."""
+    batcher = GroupedBatcher(ds, model.tokenizer, model.action_stats, tuple(model.config.image_size),
+                             model.config.max_actions, n_roles=model.config.n_roles, balance=False, seed=seed,
+                             max_question_len=model.config.max_question_len)
+    n_groups = len(batcher.qg_start)
+    if n_groups == 0:
+        return None
+    rng = np.random.default_rng(seed)
+    picks = np.sort(rng.choice(n_groups, size=min(max_groups, n_groups), replace=False))
+    groups = [batcher.qg_rows[batcher.qg_start[g]:batcher.qg_end[g]] for g in picks]
+    model.network.eval()
+    p_all, p_shuf, y_all, gid = [], [], [], []
+    fams: list[str] = []
+    kinds_all: list[np.ndarray] = []
+    kind_of = ds.branch_kinds()
+    for i in range(0, len(groups), 64):
+        chunk = groups[i:i + 64]
+        b = batcher.make_batch(chunk).to(model.device)
+        feats = model.network.encode_image(b.pixel_values)
+        out = model.network(feats, b.image_index, b.input_ids, b.attention_mask, b.actions, b.action_mask)
+        p_all.append(out["logits"].softmax(-1)[:, 1].float().cpu().numpy())
+        if shuffle:
+            acts = _shuffle_same_horizon(b.actions, b.action_mask, rng)
+            out_s = model.network(feats, b.image_index, b.input_ids, b.attention_mask, acts, b.action_mask)
+            p_shuf.append(out_s["logits"].softmax(-1)[:, 1].float().cpu().numpy())
+        y_all.append(b.labels.cpu().numpy().astype(bool))
+        fams.extend(b.families)
+        for j, rows in enumerate(chunk):
+            gid.append(np.full(len(rows), i + j))
+            kinds_all.append(kind_of[rows])
+    p, y, g = np.concatenate(p_all), np.concatenate(y_all), np.concatenate(gid)
+    fam, kinds = np.asarray(fams, dtype=object), np.concatenate(kinds_all)
+    rep = RankReport(groups=len(groups), rows=int(len(p)))
+    fine, pol = np.isin(kinds, FINE_KINDS), np.isin(kinds, POLICY_KINDS)
+    for f in sorted(set(fam)):
+        sel = fam == f
+        for (auc_d, n_d, m) in ((rep.auc, rep.pairs, sel), (rep.auc_fine, rep.pairs_fine, sel & fine),
+                                (rep.auc_policy, rep.pairs_policy, sel & pol)):
+            a, n = group_auc(p, y, g, m)
+            if n:
+                auc_d[f], n_d[f] = a, n
+        rep.accuracy[f] = float(((p[sel] >= 0.5) == y[sel]).mean())
+        if shuffle:
+            rep.shuffled_accuracy[f] = float(((np.concatenate(p_shuf)[sel] >= 0.5) == y[sel]).mean())
+    rep.accuracy["all"] = float(((p >= 0.5) == y).mean())
+    if shuffle:
+        rep.shuffled_accuracy["all"] = float(((np.concatenate(p_shuf) >= 0.5) == y).mean())
+    return rep

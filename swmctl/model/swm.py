@@ -40,6 +40,25 @@ CARD = "README.md"
 META = "swm.json"
 
 
+def pairwise_rank_loss(logits: torch.Tensor, labels: torch.Tensor, pair_group: torch.Tensor | None) -> torch.Tensor:
+    """Logistic ranking loss over (yes, no) pairs of rows that ask one question about one start
+    frame after different action chunks: softplus(-(z_yes - z_no)), z = logit(yes) - logit(no).
+
+    Cross-entropy alone lets a model answer from the image where the data allows it; this term
+    is only low when the chunks are told apart, which is what a planner needs (cf. the Bradley-
+    Terry verifiers of RoboMonkey and Implicit BC's counter-examples at one observation).
+    """
+    if pair_group is None:
+        return logits.new_zeros(())
+    z = logits[:, 1] - logits[:, 0]
+    g = pair_group.to(logits.device)
+    y = labels.to(logits.device).bool()
+    pairs = (g[:, None] == g[None, :]) & (g[:, None] >= 0) & y[:, None] & ~y[None, :]
+    if not bool(pairs.any()):
+        return logits.new_zeros(())
+    return F.softplus(-(z[:, None] - z[None, :]))[pairs].mean()
+
+
 class SemanticWorldModel:
     def __init__(self, network: EmbeddedSWM | PaliGemmaSWM, tokenizer: Any, action_stats: ActionStats, world: str,
                  source_image_size: tuple[int, int], base_model: str | None = None):
@@ -144,8 +163,9 @@ class SemanticWorldModel:
 
     # -- the model ------------------------------------------------------------------------------
     def loss(self, batch: Batch, aux_weight: float = 1.0,
-             network: torch.nn.Module | None = None) -> tuple[torch.Tensor, dict[str, float]]:
-        """Cross-entropy on the answer + ``aux_weight`` x the attention position loss.
+             network: torch.nn.Module | None = None, rank_weight: float = 0.0) -> tuple[torch.Tensor, dict[str, float]]:
+        """Cross-entropy on the answer + ``aux_weight`` x the attention position loss
+        + ``rank_weight`` x a pairwise ranking loss between branches of one start and question.
 
         ``network`` is this model's network as wrapped for distributed training, if it is.
         """
@@ -162,7 +182,9 @@ class SemanticWorldModel:
         else:  # a backbone without attention positions to supervise (PaliGemma): answers only
             aux = ce.new_zeros(())
         acc = (out["logits"].argmax(-1) == batch.labels).float().mean()
-        return ce + aux_weight * aux, {"ce": ce.item(), "aux": aux.item(), "acc": acc.item()}
+        rank = pairwise_rank_loss(out["logits"], batch.labels, batch.pair_group) if rank_weight else ce.new_zeros(())
+        return ce + aux_weight * aux + rank_weight * rank, {"ce": ce.item(), "aux": aux.item(), "rank": rank.item(),
+                                                             "acc": acc.item()}
 
     @property
     def device(self) -> torch.device:

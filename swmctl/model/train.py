@@ -26,7 +26,7 @@ from swmctl.data.saqa import SaqaDataset
 from swmctl.errors import SwmctlError
 from swmctl.model.actions import ActionStats
 from swmctl.model.batching import GroupedBatcher
-from swmctl.model.metrics import QAReport, evaluate
+from swmctl.model.metrics import QAReport, RankReport, evaluate, evaluate_ranking
 from swmctl.model.paligemma import check_base_model
 from swmctl.model.swm import SemanticWorldModel
 from swmctl.utils.io import atomic_path, read_yaml_mapping
@@ -48,6 +48,9 @@ class TrainConfig:
     images_per_batch: int = 16
     questions_per_image: int = 16
     aux_weight: float = 1.0  # attention position supervision (training-time aid)
+    rank_weight: float = 1.0  # pairwise ranking loss between branches of one start and question
+    branch_group_prob: float = 0.5  # share of a batch's frames drawn as whole branch question groups
+    rank_eval_groups: int = 1000  # held-out branch question groups for the AUC logged at each eval
     grad_clip: float = 1.0
     eval_every: int = 500
     eval_rows: int = 4096
@@ -156,7 +159,8 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
                              n_roles=model.config.n_roles, images=cfg.images_per_batch,
                              questions_per_image=cfg.questions_per_image,
                              seed=cfg.seed * 1000 + acc.process_index + step,
-                             max_question_len=model.config.max_question_len)
+                             max_question_len=model.config.max_question_len,
+                             branch_group_prob=cfg.branch_group_prob)
     t0 = time.perf_counter()
     seen = 0
     record: dict[str, Any] = {}
@@ -166,7 +170,7 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         for group in opt.param_groups:
             group["lr"] = lr
         with acc.autocast():
-            loss, m = model.loss(batch, cfg.aux_weight, network=network)
+            loss, m = model.loss(batch, cfg.aux_weight, network=network, rank_weight=cfg.rank_weight)
         acc.backward(loss)
         if cfg.grad_clip:
             acc.clip_grad_norm_(network.parameters(), cfg.grad_clip)
@@ -184,6 +188,10 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
                 rep = evaluate(model, test_ds, max_rows=cfg.eval_rows, seed=cfg.seed)
                 model.network.train()
                 record["test"] = {"accuracy": rep.accuracy, "balanced_accuracy": rep.balanced_accuracy, "ece": rep.ece}
+                rank = evaluate_ranking(model, test_ds, max_groups=cfg.rank_eval_groups, seed=cfg.seed, shuffle=False)
+                if rank is not None:
+                    record["test"]["auc"] = {"mean": rank.mean_auc, "fine": rank.mean_auc_fine, **rank.auc}
+                model.network.train()
                 card = {"data": str(saqa_dir), "steps": step, "test accuracy": f"{rep.accuracy:.4f}",
                         "test balanced accuracy": f"{rep.balanced_accuracy:.4f}"}
                 if rep.balanced_accuracy > best:
@@ -227,14 +235,19 @@ def _save_state(path: Path, opt, step: int, best: float, elapsed: float, saqa_di
                     "saqa": _data_id(saqa_dir)}, tmp)
 
 
-def eval_only(model_dir: str | os.PathLike, saqa_dir: str | os.PathLike, max_rows: int = 20000) -> dict[str, QAReport]:
-    """Future-QA accuracy of a trained model on the test split and, where present, the OOD test split."""
+def eval_only(model_dir: str | os.PathLike, saqa_dir: str | os.PathLike, max_rows: int = 20000,
+              max_groups: int = 4000) -> dict[str, QAReport | RankReport]:
+    """Future-QA accuracy of a trained model on the test split and, where present, the OOD test
+    split; on datasets with branch rows also the within-start ranking (``test ranking`` ...)."""
     model = SemanticWorldModel.load(model_dir)
-    out: dict[str, QAReport] = {}
+    out: dict[str, QAReport | RankReport] = {}
     for split in ("test", "ood"):
         ds = SaqaDataset(saqa_dir, split)
         if len(ds):
             out[split] = evaluate(model, ds, max_rows=max_rows)
+            rank = evaluate_ranking(model, ds, max_groups=max_groups)
+            if rank is not None:
+                out[f"{split} ranking"] = rank
     if not out:
         raise SwmctlError(f"{saqa_dir} has no test rows")
     return out

@@ -33,7 +33,8 @@ def _print_stats(out: Path, split: str, console: Console) -> None:
 
 def run_make_saqa(data_dirs: Sequence[Path], out: Path | None, *, horizons: int, max_horizon: int, seed: int,
                   stats: bool, per_family: int, balance: bool, test_seeds: str | None,
-                  test_fraction: float | None, stats_split: str = "train", progress: bool = True) -> None:
+                  test_fraction: float | None, stats_split: str = "train", progress: bool = True,
+                  branches: bool = True, branch_horizons: int = 3) -> None:
     from swmctl.data.saqa.generate import SaqaOptions, make_saqa
     from swmctl.data.saqa.progress import saqa_progress
     from swmctl.data.saqa.splits import make_rule
@@ -51,11 +52,12 @@ def run_make_saqa(data_dirs: Sequence[Path], out: Path | None, *, horizons: int,
         raise SwmctlError(f"--stats-split must be one of {', '.join(STATS_SPLITS)}, got {stats_split!r}")
     rule = make_rule(test_seeds, test_fraction)
     opts = SaqaOptions(horizons=horizons, max_horizon=max_horizon, seed=seed, per_family=per_family,
-                       balance=balance)
+                       balance=balance, branches=branches, branch_horizons=branch_horizons)
     with saqa_progress(progress) as (on_start, on_episode):
         report = make_saqa(list(data_dirs), out, opts, rule, on_start=on_start, on_episode=on_episode)
     console.print(f"wrote {report.rows} questions from {report.episodes} episodes to {out} in "
                   f"{report.wall_s:.1f} s ({report.rows_per_s:,.0f} rows/s, {report.bytes / 1e6:.1f} MB); "
-                  f"rows per split {report.rows_by_split}")
+                  f"rows per split {report.rows_by_split}"
+                  + (f"; {report.branch_rows} of them about counterfactual branches" if report.branch_rows else ""))
     if stats:
         _print_stats(out, stats_split, console)

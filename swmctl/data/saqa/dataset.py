@@ -30,6 +30,7 @@ from swmctl.errors import SwmctlError
 
 SPLIT_ALIASES = {"ood": ("ood_test",), "all": SPLITS}
 _COLUMNS = ("collection", "seed", "start", "horizon", "family", "template", "question", "answer", "split", "ood")
+_BRANCH_COLUMNS = ("branch", "branch_kind", "group")  # format version 2
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,9 @@ class SaqaRow:
     template: int
     split: str
     ood: bool
+    branch: int = -1  # -1: a trunk row; else the episode's branch whose actions and outcome it asks about
+    branch_kind: str = ""
+    group: int = -1  # rows of one group share start, horizon and question (within one episode)
 
 
 def read_meta(path: str | os.PathLike) -> dict[str, Any]:
@@ -88,12 +92,24 @@ class SaqaDataset:
                                   "the dataset is incomplete, regenerate it")
             # Filter while reading (row group by row group) so the other splits never sit in memory.
             flt = None if set(want) == set(SPLITS) else pc.is_in(pc.field("split"), value_set=pa.array(list(want)))
-            table = pq.read_table(ppath, columns=list(_COLUMNS), memory_map=True, filters=flt,
-                                  read_dictionary=["family", "question", "split"])
+            names = set(pq.ParquetFile(ppath, memory_map=True).schema_arrow.names)
+            cols = list(_COLUMNS) + [c for c in _BRANCH_COLUMNS if c in names]
+            table = pq.read_table(ppath, columns=cols, memory_map=True, filters=flt,
+                                  read_dictionary=["family", "question", "split", "branch_kind"])
         except (OSError, pa.ArrowException) as e:
             raise SwmctlError(f"cannot read {ppath}: {e}") from None
         self.table = table.combine_chunks()
         self._cols = {k: self.table[k].to_numpy() for k in ("collection", "seed", "start", "horizon", "template")}
+        n = self.table.num_rows
+        has_branches = "branch" in self.table.column_names
+        self._cols["branch"] = self.table["branch"].to_numpy() if has_branches else np.full(n, -1, np.int32)
+        self._cols["group"] = self.table["group"].to_numpy() if has_branches else np.full(n, -1, np.int32)
+        if has_branches and n:
+            kinds = self.table["branch_kind"].combine_chunks()
+            self._kind_names = [str(x) for x in kinds.dictionary.to_pylist()]
+            self._kind_codes = kinds.indices.to_numpy(zero_copy_only=False)
+        else:
+            self._kind_names, self._kind_codes = [""], np.zeros(n, np.int32)
         self._answer = self.table["answer"].to_numpy(zero_copy_only=False)
         fam = self.table["family"].combine_chunks() if self.table.num_rows else None
         # Family as small integer codes into a list of names (cheap per-row access and weighting).
@@ -130,6 +146,20 @@ class SaqaDataset:
         return self._cols["start"]
 
     @property
+    def branch_ids(self) -> np.ndarray:
+        """Per-row branch index within its episode (-1 for trunk rows)."""
+        return self._cols["branch"]
+
+    @property
+    def groups(self) -> np.ndarray:
+        """Per-row question group within its episode (-1 for trunk rows)."""
+        return self._cols["group"]
+
+    def branch_kinds(self) -> np.ndarray:
+        """Per-row branch kind ("" for trunk rows)."""
+        return np.asarray(self._kind_names, dtype=object)[self._kind_codes]
+
+    @property
     def collections(self) -> np.ndarray:
         """Per-row index into the source collections (``meta['collections']``)."""
         return self._cols["collection"]
@@ -164,7 +194,9 @@ class SaqaDataset:
                        family=self._fam_names[self._fam_codes[i]], horizon=int(c["horizon"][i]),
                        seed=int(c["seed"][i]), start=int(c["start"][i]),
                        collection=self._paths[int(c["collection"][i])], template=int(c["template"][i]),
-                       split=str(self.table["split"][i].as_py()), ood=bool(self.table["ood"][i].as_py()))
+                       split=str(self.table["split"][i].as_py()), ood=bool(self.table["ood"][i].as_py()),
+                       branch=int(c["branch"][i]), branch_kind=self._kind_names[self._kind_codes[i]],
+                       group=int(c["group"][i]))
 
     # --- frames and actions ------------------------------------------------------------------------
 
@@ -186,13 +218,19 @@ class SaqaDataset:
         seed, start, h = int(c["seed"][i]), int(c["start"][i]), int(c["horizon"][i])
         g = st.group(seed)
         image = np.asarray(g["obs/rgb"][start], dtype=np.uint8)
-        actions = np.asarray(g["actions"][start:start + h], dtype=np.float32)
+        b = int(c["branch"][i])
+        if b >= 0:  # a branch row: the trunk's frame, the branch's actions
+            actions = np.asarray(g["branches/actions"][b, :h], dtype=np.float32)
+        else:
+            actions = np.asarray(g["actions"][start:start + h], dtype=np.float32)
         return image, actions, str(self.table["question"][i].as_py()), bool(self._answer[i])
 
     def end_image(self, i: int) -> np.ndarray:
         """The frame the question is about (S_{start + horizon}); for inspection, not training."""
         i = self._check(int(i))
         c = self._cols
+        if int(c["branch"][i]) >= 0:
+            raise SwmctlError(f"row {i} is about a counterfactual branch, which has no rendered frames")
         st = self.store(int(c["collection"][i]))
         return st.frames(int(c["seed"][i]), int(c["start"][i]) + int(c["horizon"][i]))
 

@@ -32,7 +32,7 @@ from swmctl.errors import SwmctlError
 from swmctl.utils.io import atomic_path, write_json_atomic
 
 FORMAT_NAME = "swmctl-saqa"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: branch rows (columns branch, branch_kind, group); version 1 files read as trunk-only
 PARQUET = "saqa.parquet"
 META = "meta.json"
 STATS = "stats.json"
@@ -53,6 +53,13 @@ SCHEMA = pa.schema([
     ("slot_x", pa.int8()),  # direction / region index in the family's vocabulary
     ("split", pa.string()),  # train | test | ood_train | ood_test
     ("ood", pa.bool_()),
+    # Branch rows: the start frame is the trunk's frame ``start``, the actions are branch
+    # ``branch``'s first ``horizon`` actions and the answer is about that branch's state. Rows of
+    # one ``group`` (unique within an episode) share start, horizon and question and differ
+    # only in the branch: the within-start ranking data. Trunk rows have -1 / "" / -1.
+    ("branch", pa.int32()),
+    ("branch_kind", pa.string()),
+    ("group", pa.int32()),
 ])
 
 
@@ -64,6 +71,10 @@ class SaqaOptions:
     per_family: int = 2  # questions per family per (state, horizon)
     balance: bool = False  # pick slot combinations so each family's answers are ~50% yes
     chunk_rows: int = 262_144  # rows per Parquet row group (and the most held in memory)
+    branches: bool = True  # emit rows for the collections' counterfactual branches
+    branch_horizons: int = 3  # horizons per branch point: the full chunk, its half, one at random
+    mixed_only_prob: float = 0.3  # a family with no question whose answer differs across the
+    # branches still asks one (all-same answers teach that these actions change nothing) this often
 
     def check(self) -> None:
         if self.horizons < 1:
@@ -74,12 +85,15 @@ class SaqaOptions:
             raise SwmctlError(f"--per-family must be >= 1, got {self.per_family}")
         if self.chunk_rows < 1:
             raise SwmctlError(f"chunk_rows must be >= 1, got {self.chunk_rows}")
+        if self.branch_horizons < 1:
+            raise SwmctlError(f"--branch-horizons must be >= 1, got {self.branch_horizons}")
 
 
 @dataclass
 class SaqaReport:
     out: Path
     rows: int = 0
+    branch_rows: int = 0  # of which from counterfactual branches
     episodes: int = 0
     wall_s: float = 0.0
     bytes: int = 0
@@ -197,6 +211,73 @@ def episode_rows(states: dict[str, np.ndarray], num_steps: int, names: tuple[str
     return {k: v[order] for k, v in out.items()}
 
 
+def branch_horizon_set(h_max: int, k: int, rng: np.random.Generator) -> np.ndarray:
+    """Horizons asked at one branch point: the full chunk, its half, then random distinct ones."""
+    hs = [h_max] + ([h_max // 2] if h_max >= 2 else [])
+    rest = [h for h in range(1, h_max + 1) if h not in hs]
+    rng.shuffle(rest)
+    return np.array(sorted(set((hs + rest)[:k])), dtype=np.int64)
+
+
+def branch_rows(branches: Any, names: tuple[str, ...], world: str, opts: SaqaOptions, rng: np.random.Generator,
+                templates: dict[str, tuple[Template, ...]], texts: _TextCache) -> dict[str, np.ndarray]:
+    """Question rows of an episode's branches, grouped: for each branch point, horizon and family,
+    questions whose slot combination is valid on every branch of the point (preferring those
+    whose answer differs between branches), each asked of every branch with one paraphrase."""
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in
+                                         ("start", "horizon", "family", "template", "question", "answer",
+                                          "negated", "obj_a", "obj_b", "slot_x", "branch", "branch_kind", "group")}
+    h_max = branches.horizon
+    kind_names = np.array(branches.kinds, dtype=object)
+    group = 0
+    for start in np.unique(branches.start):
+        members = np.flatnonzero(branches.start == start)
+        k = len(members)
+        # the branch states laid end to end on one time axis: branch m occupies m*(H+1) .. m*(H+1)+H
+        states = {key: v[members].reshape(k * (h_max + 1), *v.shape[2:]) for key, v in branches.states.items()}
+        base = np.arange(k) * (h_max + 1)
+        for h in branch_horizon_set(h_max, opts.branch_horizons, rng):
+            for fam in families_of(world):
+                combos = fam.combos(len(names))
+                pred, valid = fam.fn(states, base, base + h, combos)  # (k, C)
+                usable = valid.all(0)
+                if not usable.any():
+                    continue
+                mixed = usable & pred.any(0) & ~pred.all(0)
+                n_pick = opts.per_family if mixed.any() else int(rng.random() < opts.mixed_only_prob)
+                if n_pick == 0:
+                    continue
+                key = rng.random(len(combos)) + np.where(mixed, 0.0, 2.0)
+                key[~usable] = np.inf
+                picks = np.argsort(key)[:n_pick]
+                picks = picks[key[picks] < np.inf]
+                tpls = templates[fam.name]
+                table = texts.get(fam, tpls, names)
+                for c in picks:
+                    t = int(rng.integers(len(tpls)))
+                    neg = bool(tpls[t].negated)
+                    cols["start"].append(np.full(k, start))
+                    cols["horizon"].append(np.full(k, h))
+                    cols["family"].append(np.full(k, FAMILY_NAMES.index(fam.name), dtype=np.int16))
+                    cols["template"].append(np.full(k, t))
+                    cols["question"].append(np.full(k, table[t, c], dtype=object))
+                    cols["answer"].append(pred[:, c] ^ neg)
+                    cols["negated"].append(np.full(k, neg))
+                    cols["obj_a"].append(np.full(k, combos.a[c]))
+                    cols["obj_b"].append(np.full(k, combos.b[c]))
+                    cols["slot_x"].append(np.full(k, combos.x[c]))
+                    cols["branch"].append(members)
+                    cols["branch_kind"].append(kind_names[branches.kind[members]])
+                    cols["group"].append(np.full(k, group))
+                    group += 1
+    return {k: (np.concatenate(v) if v else np.zeros(0)) for k, v in cols.items()}
+
+
+def _trunk_extras(n: int) -> dict[str, np.ndarray]:
+    return {"branch": np.full(n, -1, np.int64), "branch_kind": np.full(n, "", dtype=object),
+            "group": np.full(n, -1, np.int64)}
+
+
 # --- collections ---------------------------------------------------------------------------------
 
 
@@ -209,6 +290,24 @@ def _open_collection(path: Path) -> tuple[TrajectoryStore, str, bool]:
     if len(store) == 0:
         raise SwmctlError(f"{path}: the collection holds no episodes")
     return store, world, bool(store.config.get("ood", False))
+
+
+def _read_branches(store: TrajectoryStore, seed: int, world: str) -> Any:
+    """The episode's branches (None without), checked against the world's state keys."""
+    where = f"{store.root} seed {seed}"
+    try:
+        br = store.branches(seed)
+    except (OSError, KeyError, ValueError, RuntimeError) as e:
+        raise SwmctlError(f"{where}: cannot read the branches ({type(e).__name__}: {e})") from None
+    if br is None:
+        return None
+    missing = [k for k in WORLDS[world].state_keys if k not in br.states]
+    if missing:
+        raise SwmctlError(f"{where}: branches lack states {', '.join(missing)}")
+    for k in WORLDS[world].state_keys:
+        if not np.all(np.isfinite(br.states[k])):
+            raise SwmctlError(f"{where}: branch state {k!r} holds NaN or inf")
+    return br
 
 
 def _read_episode(store: TrajectoryStore, seed: int, world: str) -> tuple[dict[str, np.ndarray], int, tuple[str, ...]]:
@@ -261,6 +360,9 @@ def _table(chunks: list[dict[str, np.ndarray]]) -> pa.Table:
         "slot_x": pa.array(cols["slot_x"].astype(np.int8)),
         "split": pa.array(split_names[cols["split"].astype(np.int64)], type=pa.string()),
         "ood": pa.array(cols["ood"].astype(bool)),
+        "branch": pa.array(cols["branch"].astype(np.int32)),
+        "branch_kind": pa.array(cols["branch_kind"], type=pa.string()),
+        "group": pa.array(cols["group"].astype(np.int32)),
     }
     return pa.table(arrays, schema=SCHEMA)
 
@@ -309,6 +411,14 @@ def make_saqa(data_dirs: Sequence[str | Path], out: str | Path, opts: SaqaOption
                     states, num_steps, names = _read_episode(store, seed, world)
                     rng = np.random.default_rng([opts.seed, ci, seed])
                     rows = episode_rows(states, num_steps, names, world, opts, rng, templates, texts)
+                    rows.update(_trunk_extras(len(rows["start"])))
+                    br = _read_branches(store, seed, world) if opts.branches else None
+                    if br is not None and len(br):
+                        extra = branch_rows(br, names, world, opts, np.random.default_rng([opts.seed, ci, seed, 7]),
+                                            templates, texts)
+                        if len(extra["start"]):
+                            rows = {k: np.concatenate([rows[k], extra[k]]) for k in rows}
+                            report.branch_rows += len(extra["start"])
                     n = len(rows["start"])
                     split = int(is_test) + 2 * int(ood)
                     rows["collection"] = np.full(n, ci, dtype=np.int16)
@@ -348,7 +458,10 @@ def make_saqa(data_dirs: Sequence[str | Path], out: str | Path, opts: SaqaOption
     meta = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "parquet": PARQUET,
             "collections": sources,
             "options": {"horizons": opts.horizons, "max_horizon": opts.max_horizon, "seed": opts.seed,
-                        "per_family": opts.per_family, "balance": opts.balance, "chunk_rows": opts.chunk_rows},
+                        "per_family": opts.per_family, "balance": opts.balance, "chunk_rows": opts.chunk_rows,
+                        "branches": opts.branches, "branch_horizons": opts.branch_horizons,
+                        "mixed_only_prob": opts.mixed_only_prob},
+            "branch_rows": report.branch_rows,
             "split": rule.describe(),
             "rows": report.rows, "episodes": report.episodes, "rows_by_split": report.rows_by_split,
             "families": fam_meta, "generation_s": round(report.wall_s, 3), "parquet_bytes": report.bytes}
