@@ -140,6 +140,9 @@ class RankReport:
         return d
 
 
+TIE_TOL = 1e-6  # probabilities closer than this are a tie (batched float arithmetic differs by ~1e-8)
+
+
 def group_auc(p_yes: np.ndarray, labels: np.ndarray, group: np.ndarray,
               mask: np.ndarray | None = None) -> tuple[float, int]:
     """Pooled within-group AUC over (yes, no) pairs of the same group (rows with ``mask``)."""
@@ -153,7 +156,7 @@ def group_auc(p_yes: np.ndarray, labels: np.ndarray, group: np.ndarray,
         y, no = p_yes[sl][labels[sl]], p_yes[sl][~labels[sl]]
         if len(y) and len(no):
             d = y[:, None] - no[None, :]
-            wins += float((d > 0).sum() + 0.5 * (d == 0).sum())
+            wins += float((d > TIE_TOL).sum() + 0.5 * (np.abs(d) <= TIE_TOL).sum())
             n += d.size
     return (wins / n if n else float("nan")), n
 

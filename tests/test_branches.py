@@ -1,0 +1,268 @@
+"""Counterfactual branches: collection (determinism, exact restore, resume), SAQA rows from
+branches (labels from the stored states, grouping), ranking metrics and the ranking loss."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+from swmctl.data.collect import collect
+from swmctl.data.saqa import SaqaDataset
+from swmctl.data.saqa.generate import SaqaOptions, make_saqa
+from swmctl.data.saqa.questions import FAMILIES
+from swmctl.data.saqa.splits import make_rule
+from swmctl.data.store import TrajectoryStore
+from swmctl.envs import CollectConfig
+from swmctl.envs.langtable.branches import KINDS, branch_plan
+from swmctl.envs.langtable.world import LangTableWorld
+from swmctl.model.metrics import evaluate_ranking, group_auc
+from swmctl.model.swm import pairwise_rank_loss
+
+WORLD = LangTableWorld()
+PUSH = "push_red_moon_to_blue_cube"
+
+
+def _cfg(**kw) -> CollectConfig:
+    base = dict(env="langtable", policy="expert", task=PUSH, max_steps=20)
+    base.update(kw)
+    return WORLD.check_config(CollectConfig(**base))
+
+
+@pytest.fixture(scope="module")
+def trunk_pair():
+    plain, _ = WORLD.collect_episode(_cfg(), 3)
+    branched, timings = WORLD.collect_episode(_cfg(branches=6, branch_every=4, branch_horizon=8), 3)
+    return plain, branched, timings
+
+
+def test_the_trunk_is_bit_identical_with_and_without_branches(trunk_pair):
+    plain, branched, _ = trunk_pair
+    assert plain.branches is None
+    assert np.array_equal(plain.rgb, branched.rgb) and np.array_equal(plain.actions, branched.actions)
+    for k in plain.states:
+        assert np.array_equal(plain.states[k], branched.states[k])
+
+
+def test_branches_start_from_the_trunk_state_and_span_the_planned_kinds(trunk_pair):
+    _, ep, timings = trunk_pair
+    br = ep.branches
+    points = np.arange(0, ep.num_steps, 4)
+    assert list(np.unique(br.start)) == list(points)
+    assert len(br) == 6 * len(points) and br.actions.shape[1:] == (8, 2)
+    for k in ("peg_xy", "block_xy", "block_yaw"):
+        assert np.array_equal(br.states[k][:, 0], ep.states[k][br.start])
+    assert [br.kinds[i] for i in br.kind[br.start == 0]] == branch_plan(6, with_policy=False)
+    assert np.all(np.abs(br.actions) <= 0.03 + 1e-7)
+    assert timings.branch_states == len(br) * 8 and timings.branch > 0
+
+
+def test_the_oracle_branch_replays_the_noiseless_expert_trunk(trunk_pair):
+    """Restore really restores: the expert's own continuation in a branch is the trunk itself."""
+    _, ep, _ = trunk_pair
+    br = ep.branches
+    oracle = np.flatnonzero(br.kind == KINDS.index("oracle"))
+    checked = 0
+    for b in oracle:
+        s = int(br.start[b])
+        n = min(8, ep.num_steps - s)
+        if n <= 0:
+            continue
+        assert np.allclose(br.actions[b, :n], ep.actions[s:s + n], atol=1e-6)
+        assert np.allclose(br.states["block_xy"][b, 1:n + 1], ep.states["block_xy"][s + 1:s + n + 1], atol=1e-4)
+        checked += 1
+    assert checked >= 2
+
+
+def test_branches_are_deterministic_by_seed(trunk_pair):
+    _, ep, _ = trunk_pair
+    again, _ = WORLD.collect_episode(_cfg(branches=6, branch_every=4, branch_horizon=8), 3)
+    other, _ = WORLD.collect_episode(_cfg(branches=6, branch_every=4, branch_horizon=8), 4)
+    assert np.array_equal(ep.branches.actions, again.branches.actions)
+    for k in ep.branches.states:
+        assert np.array_equal(ep.branches.states[k], again.branches.states[k])
+    assert not np.array_equal(ep.branches.actions[:6], other.branches.actions[:6])
+
+
+def test_push_experts_go_on_until_the_blocks_touch():
+    ep, _ = WORLD.collect_episode(_cfg(max_steps=120), 0)
+    names = ep.attrs["block_names"]
+    xy = ep.states["block_xy"][-1]
+    assert ep.attrs["success"]
+    assert np.linalg.norm(xy[names.index("red_moon")] - xy[names.index("blue_cube")]) < 0.05
+
+
+@pytest.fixture(scope="module")
+def branch_saqa(tmp_path_factory):
+    root = tmp_path_factory.mktemp("br")
+    cfg = CollectConfig(env="langtable", policy="expert", task=PUSH, max_steps=16, branches=6, branch_every=8)
+    collect(cfg, [0, 1, 2], root / "c")
+    make_saqa([root / "c"], root / "s", SaqaOptions(horizons=2, max_horizon=8, seed=0), make_rule("2", None))
+    return root
+
+
+def test_branch_rows_are_answered_from_the_stored_branch_states(branch_saqa):
+    ds = SaqaDataset(branch_saqa / "s", "all")
+    store = TrajectoryStore(branch_saqa / "c")
+    table = pq.read_table(branch_saqa / "s" / "saqa.parquet")
+    rows = np.flatnonzero(ds.branch_ids >= 0)
+    assert len(rows) > 100 and (ds.branch_ids < 0).sum() > 100
+    rng = np.random.default_rng(0)
+    for r in rng.choice(rows, 200, replace=False):
+        row = ds[int(r)]
+        br = store.branches(row.seed)
+        assert br.start[row.branch] == row.start and br.kinds[br.kind[row.branch]] == row.branch_kind
+        fam = FAMILIES[row.family]
+        t = table.slice(int(r), 1).to_pylist()[0]  # the slot columns the reader does not load
+        combos = fam.combos(8)
+        c = np.flatnonzero((combos.a == t["obj_a"]) & (combos.b == t["obj_b"]) & (combos.x == t["slot_x"]))[0]
+        states = {k: v[row.branch] for k, v in br.states.items()}
+        pred, valid = fam.fn(states, np.array([0]), np.array([row.horizon]), combos)
+        assert valid[0, c] and bool(pred[0, c]) ^ t["negated"] == row.answer
+        _, actions, question, answer = ds.get_example(int(r))
+        assert np.array_equal(actions, br.actions[row.branch, :row.horizon]) and question == row.question
+
+
+def test_branch_rows_come_in_groups_of_one_start_and_question(branch_saqa):
+    ds = SaqaDataset(branch_saqa / "s", "all")
+    sel = np.flatnonzero(ds.groups >= 0)
+    key = ds.seeds[sel].astype(np.int64) * 100_000 + ds.groups[sel]
+    mixed = 0
+    for k in np.unique(key):
+        rows = sel[key == k]
+        got = {(ds[int(r)].start, ds[int(r)].horizon, ds[int(r)].question) for r in rows}
+        assert len(got) == 1 and len({int(ds.branch_ids[r]) for r in rows}) == len(rows) == 6
+        mixed += len(set(ds.answers[rows].tolist())) == 2
+    assert mixed / len(np.unique(key)) > 0.6  # questions whose answer depends on the chunk are preferred
+    assert "branch_rows" in json.loads((branch_saqa / "s" / "meta.json").read_text())
+
+
+def test_no_branches_option_gives_the_same_trunk_rows(branch_saqa, tmp_path):
+    make_saqa([branch_saqa / "c"], tmp_path / "t", SaqaOptions(horizons=2, max_horizon=8, seed=0, branches=False),
+              make_rule("2", None))
+    a, b = SaqaDataset(branch_saqa / "s", "all"), SaqaDataset(tmp_path / "t", "all")
+    trunk = a.branch_ids < 0
+    assert (b.branch_ids < 0).all() and len(b) == trunk.sum()
+    assert a.table.filter(trunk)["question"].to_pylist() == b.table["question"].to_pylist()
+
+
+def test_group_auc_known_values():
+    g = np.array([0, 0, 0, 1, 1])
+    y = np.array([1, 0, 0, 1, 0], bool)
+    assert group_auc(np.array([0.9, 0.1, 0.2, 0.3, 0.3]), y, g) == (0.75 * 0 + (2 + 0.5) / 3, 3)
+    assert group_auc(y.astype(float), y, g)[0] == 1.0  # an oracle
+    assert group_auc(np.full(5, 0.7), y, g)[0] == 0.5  # a model that ignores the actions
+    assert group_auc(np.array([0.9, 0.1, 0.2, 0.3, 0.3]), y, g, mask=g == 0) == (1.0, 2)
+
+
+def test_ranking_metrics_on_stub_models(branch_saqa):
+    from swmctl.model.actions import ActionStats
+    from swmctl.model.swm import SemanticWorldModel
+
+    ds = SaqaDataset(branch_saqa / "s", "test")
+    questions = [str(q) for q in set(SaqaDataset(branch_saqa / "s", "all").table["question"].to_pylist())]
+    model = SemanticWorldModel.build(questions, ActionStats.from_bounds(-0.03, 0.03, dim=2), "langtable", (180, 320),
+                                     image_size=(90, 160), d_model=32, conv_channels=32, head_hidden=64, max_actions=32)
+    net = model.network
+    with torch.no_grad():  # no path from the actions' values to the answer: ties inside every group
+        net.action_projector.weight.zero_()
+    rep = evaluate_ranking(model, ds, max_groups=200)
+    assert rep is not None and rep.groups > 10
+    assert all(v == pytest.approx(0.5) for v in rep.auc.values())
+    assert rep.accuracy["all"] == pytest.approx(rep.shuffled_accuracy["all"])
+
+    class Oracle(torch.nn.Module):  # answers from the labels that the batcher hands over
+        def __init__(self, inner):
+            super().__init__()
+            self.inner, self.labels, self.config = inner, None, inner.config
+
+        def encode_image(self, x):
+            return self.inner.encode_image(x)
+
+        def forward(self, *a):
+            out = self.inner(*a)
+            y = self.labels.float()
+            out["logits"] = torch.stack([-(y * 2 - 1) * 5, (y * 2 - 1) * 5], -1)
+            return out
+
+    oracle = Oracle(net)
+    model.network = oracle
+    import swmctl.model.metrics as M
+
+    make = M.GroupedBatcher.make_batch
+
+    def make_and_remember(self, groups):
+        b = make(self, groups)
+        oracle.labels = b.labels
+        return b
+
+    M.GroupedBatcher.make_batch = make_and_remember
+    try:
+        rep = evaluate_ranking(model, ds, max_groups=200, shuffle=False)
+    finally:
+        M.GroupedBatcher.make_batch = make
+    assert all(v == 1.0 for v in rep.auc.values())
+
+
+def test_pairwise_rank_loss_known_numbers():
+    logits = torch.tensor([[0.0, 2.0], [0.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    labels = torch.tensor([1, 0, 1, 0])
+    groups = torch.tensor([5, 5, -1, -1])  # only rows 0 and 1 form a pair
+    want = torch.nn.functional.softplus(torch.tensor(-2.0))
+    assert torch.isclose(pairwise_rank_loss(logits, labels, groups), want)
+    assert pairwise_rank_loss(logits, labels, torch.full((4,), -1)) == 0
+    # it falls when the yes-branch's logit rises above the no-branch's
+    better = logits.clone()
+    better[0, 1] = 4.0
+    assert pairwise_rank_loss(better, labels, groups) < pairwise_rank_loss(logits, labels, groups)
+
+
+def test_kill_9_mid_branching_resumes_to_the_same_collection(tmp_path):
+    out, fresh = tmp_path / "k", tmp_path / "f"
+    args = ["--env", "langtable", "--policy", "expert", "--task", PUSH, "--max-steps", "12", "--branches", "4",
+            "--branch-every", "4", "--branch-horizon", "6", "--episodes-per-shard", "2"]
+    cmd = [sys.executable, "-m", "swmctl", "collect", *args, "--seeds", "0-11", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    try:
+        while time.time() < deadline and not list(out.glob("shard_*.hdf5")):
+            time.sleep(0.05)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    kept = len(json.loads((out / "manifest.json").read_text())["episodes"])
+    assert kept < 12
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    collect(WORLD.check_config(CollectConfig(env="langtable", policy="expert", task=PUSH, max_steps=12, branches=4,
+                                             branch_every=4, branch_horizon=6)), [0, 5, 11], fresh)
+    a, b = TrajectoryStore(out), TrajectoryStore(fresh)
+    assert a.seeds == list(range(12))
+    for s in (0, 5, 11):
+        ba, bb = a.branches(s), b.branches(s)
+        assert np.array_equal(ba.actions, bb.actions) and np.array_equal(ba.states["block_xy"], bb.states["block_xy"])
+
+
+@pytest.mark.parametrize("extra,msg", [
+    (["--branches", "0"], "--branches must be >= 1"),
+    (["--branches", "-3"], "--branches must be >= 1"),
+    (["--branches", "4", "--branch-every", "0"], "--branch-every must be >= 1"),
+    (["--branches", "4", "--branch-horizon", "0"], "--branch-horizon must be >= 1"),
+    (["--policy", "diffusion"], "needs --policy-run"),
+    (["--policy", "diffusion", "--policy-run", "/nonexistent/run"], "no such policy folder"),
+    (["--policy", "random", "--policy-run", "/nonexistent/run"], "only applies to --policy diffusion"),
+])
+def test_bad_branch_options_are_one_line_errors(tmp_path, extra, msg):
+    base = ["--env", "langtable", "--task", PUSH, "--seeds", "0", "--max-steps", "3", "--out", str(tmp_path / "o")]
+    if "--policy" not in extra:
+        base = ["--policy", "expert", *base]
+    r = subprocess.run([sys.executable, "-m", "swmctl", "collect", *base, *extra], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and msg in lines[0] and "Traceback" not in r.stderr
