@@ -34,13 +34,18 @@ class EmbeddedSWMConfig(PretrainedConfig):
                  image_size: tuple[int, int] = (90, 160), d_model: int = 64, conv_channels: int = 64,
                  question_layers: int = 2, dynamics_layers: int = 2, n_heads: int = 4, n_roles: int = 2,
                  max_question_len: int = 32, head_hidden: int = 256, n_answers: int = 2,
-                 pad_token_id: int = 0, compositional_roles: bool = False, **kwargs):
+                 pad_token_id: int = 0, compositional_roles: bool = False, action_path: bool = False, **kwargs):
         self.vocab_size = vocab_size
         # Role vectors as attention-weighted sums of the (context-free) word embeddings instead of
         # the question transformer's outputs: a role's query is then linear in its words, so the
         # attention logits of "blue star" are those of "blue" plus those of "star", and colour /
         # shape pairs never seen together can still be found.
         self.compositional_roles = compositional_roles
+        # Each action token also carries the running sum of the actions so far (the planned peg
+        # or gripper path relative to its start): a function of the actions alone, it tells the
+        # dynamics where the robot is at every step instead of leaving the integration to
+        # attention, which is what deciding contact with a block needs.
+        self.action_path = action_path
         self.action_dim = action_dim
         self.max_actions = max_actions
         self.image_size = list(image_size)
@@ -124,6 +129,7 @@ class EmbeddedSWM(PreTrainedModel):
         self.robot_query = nn.Parameter(torch.randn(d) * 0.5)
         self.object_in = nn.Linear(d + 2, d)
         self.action_projector = nn.Linear(config.action_dim, d)  # one token per action (the paper's P)
+        self.path_projector = nn.Linear(config.action_dim, d) if getattr(config, "action_path", False) else None
         self.step_embed = nn.Embedding(config.max_actions + 1, d)
         self.kind_embed = nn.Embedding(config.n_roles + 2, d)  # roles..., robot, action
         self.dynamics = nn.TransformerEncoder(_encoder_layer(d, config.n_heads), config.dynamics_layers,
@@ -199,6 +205,9 @@ class EmbeddedSWM(PreTrainedModel):
         qn, t = actions.shape[:2]
         steps = torch.arange(1, t + 1, device=actions.device).clamp(max=self.config.max_actions)
         act = self.action_projector(actions) + self.step_embed(steps) + self.kind_embed.weight[n_obj]
+        if self.path_projector is not None:
+            # actions are zero-padded past each row's length, so the running sum stops there
+            act = act + self.path_projector(torch.cumsum(actions * action_mask.unsqueeze(-1).to(actions.dtype), 1) / 8.0)
         pad = torch.cat([torch.zeros(qn, n_obj, dtype=torch.bool, device=actions.device), ~action_mask.bool()], 1)
         out = self.dynamics(torch.cat([obj, act], 1), src_key_padding_mask=pad)[:, :n_obj]
         future = now + self.delta(out)

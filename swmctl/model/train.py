@@ -133,7 +133,7 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
                                          **{"max_actions": 32, **cfg.model})  # image size: the checkpoint's
         model.network.train()
     else:
-        model_cfg = {"image_size": io["image_size"], "max_actions": 32, **cfg.model}
+        model_cfg = {"image_size": io["image_size"], "max_actions": 32, "action_path": True, **cfg.model}
         model = SemanticWorldModel.build(_all_questions(saqa_dir), stats, world, io["source_image_size"], **model_cfg)
     out.mkdir(parents=True, exist_ok=True)
     if acc.is_main_process:
