@@ -81,11 +81,18 @@ class BranchSet:
 
     @staticmethod
     def stack(starts: list[int], kinds_idx: list[int], actions: list[np.ndarray],
-              states: list[dict[str, np.ndarray]], kinds: tuple[str, ...]) -> "BranchSet":
-        """A BranchSet from per-branch lists (actions (H, A), states {key: (H + 1, ...)})."""
+              states: list[dict[str, np.ndarray]], kinds: tuple[str, ...],
+              state_dtype: Any = np.float32) -> "BranchSet":
+        """A BranchSet from per-branch lists (actions (H, A), states {key: (H + 1, ...)}).
+
+        States are cast to ``state_dtype``; ``None`` keeps each key's own dtype (worlds whose
+        trunk schema mixes bool contact facts with float64 replay state).
+        """
         if not starts:
             raise ValueError("no branches to stack")
         return BranchSet(start=np.asarray(starts, np.int32), kind=np.asarray(kinds_idx, np.int8),
                          actions=np.stack(actions).astype(np.float32),
-                         states={k: np.stack([s[k] for s in states]).astype(np.float32) for k in states[0]},
+                         states={k: np.stack([s[k] for s in states]).astype(
+                                     states[0][k].dtype if state_dtype is None else state_dtype)
+                                 for k in states[0]},
                          kinds=tuple(kinds))

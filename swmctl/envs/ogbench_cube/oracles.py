@@ -10,6 +10,7 @@
 - play: ``CubePlanOracle`` (open-loop keyframes with smoothed noise) that picks a new random
   target whenever its plan ends (OGBench's "play" data). Task-free.
 - random: uniform actions in [-1, 1]^5.
+- grasp (counterfactual branches only, :mod:`branches`): the Markov oracle picking a cube up.
 
 All randomness comes from the global ``np.random`` (OGBench's oracles use it), which the caller
 seeds per episode.
@@ -57,27 +58,46 @@ def _task_info(info: dict[str, Any], task: Task) -> dict[str, Any]:
     return info
 
 
-class ExpertPolicy(Policy):
-    """OGBench's Markov oracle aimed at ``task`` (see module docstring)."""
+class MarkovPolicy(Policy):
+    """OGBench's Markov oracle aimed at the target that :meth:`target_info` writes into ``info``."""
 
-    def __init__(self, task: Task) -> None:
-        self.task = task
+    def __init__(self) -> None:
         self.oracle: Any = None
-        self.touched = False
+
+    def target_info(self, info: dict[str, Any]) -> dict[str, Any]:  # pragma: no cover - interface
+        raise NotImplementedError
 
     def reset(self, env: Any, ob: Any, info: dict[str, Any]) -> None:
         from ogbench.manipspace.oracles.markov.cube_markov import CubeMarkovOracle
 
         self.oracle = CubeMarkovOracle(env=env, min_norm=0.4)
-        self.oracle.reset(ob, _task_info(info, self.task))
+        self.oracle.reset(ob, self.target_info(info))
+
+    def act(self, env: Any, ob: Any, info: dict[str, Any]) -> np.ndarray:
+        action = np.asarray(self.oracle.select_action(ob, self.target_info(info)), dtype=np.float64)
+        return np.clip(action, -1.0, 1.0)
+
+
+class ExpertPolicy(MarkovPolicy):
+    """OGBench's Markov oracle aimed at ``task`` (see module docstring)."""
+
+    def __init__(self, task: Task) -> None:
+        super().__init__()
+        self.task = task
+        self.touched = False
+
+    def target_info(self, info: dict[str, Any]) -> dict[str, Any]:
+        return _task_info(info, self.task)
+
+    def reset(self, env: Any, ob: Any, info: dict[str, Any]) -> None:
+        super().reset(env, ob, info)
         self.touched = False
 
     def act(self, env: Any, ob: Any, info: dict[str, Any]) -> np.ndarray:
-        tinfo = _task_info(info, self.task)
-        action = np.asarray(self.oracle.select_action(ob, tinfo), dtype=np.float64)
+        action = super().act(env, ob, info)
         if self.task.kind == "reach":
-            action = self._reach(tinfo, action)
-        return np.clip(action, -1.0, 1.0)
+            action = self._reach(self.target_info(info), action)
+        return action
 
     def _reach(self, info: dict[str, Any], action: np.ndarray) -> np.ndarray:
         # The Markov oracle's phase 3 closes the gripper on the cube; the reach expert lets it
@@ -92,6 +112,28 @@ class ExpertPolicy(Policy):
             out[4] = -1.0
             return out
         return action
+
+
+class GraspPolicy(MarkovPolicy):
+    """Pick ``cube`` up and lift it ``LIFT`` m above ``start`` (its position when the policy began).
+
+    A subgoal for counterfactual branches: the Markov oracle's approach / grasp phases, then its
+    "move to the target" phase straight up (the target is above the cube, so no carry phase).
+    """
+
+    LIFT = 0.12
+
+    def __init__(self, cube: int, start: np.ndarray) -> None:
+        super().__init__()
+        self.cube = int(cube)
+        self.target = np.asarray(start, np.float64) + np.array([0.0, 0.0, self.LIFT])
+
+    def target_info(self, info: dict[str, Any]) -> dict[str, Any]:
+        info = dict(info)
+        info["privileged/target_block"] = self.cube
+        info["privileged/target_block_pos"] = self.target
+        info["privileged/target_block_yaw"] = info[f"privileged/block_{self.cube}_yaw"]
+        return info
 
 
 class NoisyPolicy(Policy):

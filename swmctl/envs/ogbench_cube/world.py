@@ -6,6 +6,10 @@ and frames rendered afterwards by replaying the states in a cached visual env (s
 :mod:`render`). Everything is a function of the seed: ``reset(seed=seed)`` seeds the env's RNG
 and ``np.random.seed(seed)`` seeds the global RNG that OGBench's oracles draw from.
 
+With ``cfg.branches``, every ``cfg.branch_every`` trunk steps ``cfg.branches`` alternative chunks
+of ``cfg.branch_horizon`` 10 Hz actions are rolled out (physics only) from the trunk state and
+stored as ``Episode.branches`` (see :mod:`branches`).
+
 Policies: expert, noisy, play, random, and ``mix`` (the paper's suboptimal data: even seeds run
 the noisy expert, odd seeds run play; ``attrs["sub_policy"]`` says which).
 
@@ -22,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from swmctl.data.episode import Episode
+from swmctl.data.episode import BranchSet, Episode
 from swmctl.envs.base import CollectConfig, EpisodeTimings
 from swmctl.envs.ogbench_cube.env import (
     CAMERA,
@@ -78,8 +82,11 @@ class OGBenchCubeWorld:
     policies = POLICIES
 
     def check_config(self, cfg: CollectConfig) -> CollectConfig:
+        if cfg.policy == "diffusion" or cfg.policy_run:
+            raise SwmctlError("--policy diffusion / --policy-run are not available for env ogbench (langtable only)")
         if cfg.policy not in POLICIES:
             raise SwmctlError(f"unknown policy {cfg.policy!r} for env ogbench: choose one of {', '.join(POLICIES)}")
+        cfg.check_branches()
         task: str | None = None
         if cfg.task is not None:
             task = parse_task(cfg.task).name
@@ -138,7 +145,8 @@ class OGBenchCubeWorld:
         }
         if policy_name == "noisy":
             attrs["noise_xi"] = float(getattr(sim.policy, "xi", 0.0))
-        ep = Episode(seed=int(seed), rgb=rgb, actions=sim.actions, states=states, attrs=attrs)
+        ep = Episode(seed=int(seed), rgb=rgb, actions=sim.actions, states=states, attrs=attrs, branches=sim.branches)
+        timings.branch, timings.branch_states = sim.branch_seconds, sim.branch_states
         timings.total = time.perf_counter() - t_start
         return ep, timings
 
@@ -180,12 +188,16 @@ class SimResult:
     states: dict[str, np.ndarray]  # the stored schema, T+1 entries each
     success: np.ndarray  # (T+1,) bool
     frames: list[np.ndarray]  # only when the env renders observations (inline mode)
-    seconds: float  # reset + policy + physics
+    seconds: float  # reset + policy + physics of the trunk
     policy: Any
+    branches: BranchSet | None = None  # counterfactual chunks (cfg.branches > 0)
+    branch_seconds: float = 0.0
+    branch_states: int = 0  # simulated branch steps
 
 
 def simulate(cfg: CollectConfig, seed: int, env: Any | None = None, record_frames: bool = False) -> SimResult:
     """Run the (checked) config's policy from ``reset(seed)`` in ``env`` (default: the state env)."""
+    from swmctl.envs.ogbench_cube.branches import BranchRoller
     from swmctl.envs.ogbench_cube.predicates import compute_states, success_per_step
 
     env = _sim_env() if env is None else env
@@ -196,8 +208,17 @@ def simulate(cfg: CollectConfig, seed: int, env: Any | None = None, record_frame
     ob, info = env.reset(seed=seed)
     frames = [ob] if record_frames else []
     policy.reset(env, ob, info)
+    cm = _contact_model(env)
+    roller = BranchRoller(env, cfg.branches, cfg.branch_horizon, task, cm) if cfg.branches else None
+    # Branches draw from their own stream, so the trunk is the same with or without them.
+    branch_rng = np.random.default_rng([seed, 2])
+    branch_s = 0.0
     qpos, qvel, actions = [info["qpos"]], [info["qvel"]], []
-    for _ in range(int(cfg.max_steps or MAX_STEPS)):
+    for step in range(int(cfg.max_steps or MAX_STEPS)):
+        if roller is not None and step % cfg.branch_every == 0:
+            tb = time.perf_counter()
+            roller.roll(step, policy, ob, info, branch_rng)
+            branch_s += time.perf_counter() - tb
         action = policy.act(env, ob, info)
         ob, _, _, _, info = env.step(action)
         actions.append(action)
@@ -205,11 +226,12 @@ def simulate(cfg: CollectConfig, seed: int, env: Any | None = None, record_frame
         qvel.append(info["qvel"])
         if record_frames:
             frames.append(ob)
-    seconds = time.perf_counter() - t0
-    cm = _contact_model(env)
+    seconds = time.perf_counter() - t0 - branch_s
     states, pads = compute_states(cm.model, np.asarray(qpos, np.float64), np.asarray(qvel, np.float64), contacts=cm)
     return SimResult(actions=np.asarray(actions, np.float32), states=states, success=success_per_step(task, states, pads),
-                     frames=frames, seconds=seconds, policy=policy)
+                     frames=frames, seconds=seconds, policy=policy,
+                     branches=None if roller is None else roller.branch_set(), branch_seconds=branch_s,
+                     branch_states=0 if roller is None else roller.steps)
 
 
 _CONTACTS: dict[int, Any] = {}

@@ -1,0 +1,175 @@
+"""Counterfactual branches of the OGBench cube world: exact restore, determinism, labels, CLI errors."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("ogbench")
+
+from swmctl.envs import CollectConfig, get_world  # noqa: E402
+from swmctl.envs.ogbench_cube.branches import KINDS, NOISE_SCALES, branch_plan  # noqa: E402
+from swmctl.envs.ogbench_cube.world import simulate  # noqa: E402
+
+WORLD = get_world("ogbench")
+REPO = Path(__file__).resolve().parents[1]
+STEPS, K, EVERY, H = 20, 9, 6, 6  # 4 branch points x 9 branches (every kind) x 6 actions
+
+
+def _cfg(**kw) -> CollectConfig:  # noqa: ANN003
+    kw.setdefault("max_steps", STEPS)
+    kw.setdefault("task", "stack_blue_yellow")
+    return WORLD.check_config(CollectConfig(env="ogbench", **kw))
+
+
+def _branched(**kw) -> CollectConfig:  # noqa: ANN003
+    return _cfg(branches=K, branch_every=EVERY, branch_horizon=H, **kw)
+
+
+@pytest.fixture(scope="module")
+def expert():  # noqa: ANN201
+    """(trunk without branches, trunk with branches) of a noiseless expert."""
+    return simulate(_cfg(policy="expert"), 3), simulate(_branched(policy="expert"), 3)
+
+
+def _kind(br, name: str) -> np.ndarray:  # noqa: ANN001
+    return np.flatnonzero(br.kind == KINDS.index(name))
+
+
+def test_every_kind_in_the_first_nine() -> None:
+    assert set(branch_plan(K)) == set(KINDS) and branch_plan(K)[0] == "oracle"
+    assert branch_plan(2) == ["oracle", "oracle_noise"]
+
+
+def test_layout(expert) -> None:  # noqa: ANN001
+    plain, sim = expert
+    br = sim.branches
+    assert br.kinds == KINDS and len(br) == K * 4 and br.horizon == H
+    assert list(br.start) == [s for s in (0, 6, 12, 18) for _ in range(K)]
+    assert br.actions.shape == (K * 4, H, 5) and np.abs(br.actions).max() <= 1.0
+    assert set(br.states) == set(plain.states)
+    for k, v in br.states.items():
+        assert v.shape == (K * 4, H + 1, *plain.states[k].shape[1:]) and v.dtype == plain.states[k].dtype, k
+    assert sim.branch_states == K * 4 * H and sim.branch_seconds > 0
+
+
+@pytest.mark.parametrize("policy", ["expert", "noisy", "play"])
+def test_trunk_identical_with_and_without_branches(policy: str, expert) -> None:  # noqa: ANN001
+    # noisy and play draw from the global np.random every step: the branches must restore it.
+    if policy == "expert":
+        a, b = expert
+    else:
+        a, b = simulate(_cfg(policy=policy, max_steps=14), 4), simulate(_branched(policy=policy, max_steps=14), 4)
+    assert b.branches is not None and len(b.branches) == K * len(range(0, len(a.actions), EVERY))
+    assert np.array_equal(a.actions, b.actions)
+    for k in a.states:
+        assert np.array_equal(a.states[k], b.states[k]), k
+    assert np.array_equal(a.success, b.success)
+
+
+def test_same_seed_same_branches(expert) -> None:  # noqa: ANN001
+    _, first = expert
+    again = simulate(_branched(policy="expert"), 3).branches
+    br = first.branches
+    assert np.array_equal(br.start, again.start) and np.array_equal(br.kind, again.kind)
+    assert np.array_equal(br.actions, again.actions)
+    for k in br.states:
+        assert np.array_equal(br.states[k], again.states[k]), k
+    other = simulate(_branched(policy="expert"), 4).branches
+    assert not np.array_equal(br.states["qpos"][:, 0], other.states["qpos"][:, 0])
+
+
+def test_branch_state_zero_is_the_trunk_state(expert) -> None:  # noqa: ANN001
+    _, sim = expert
+    br = sim.branches
+    for k in br.states:
+        assert np.array_equal(br.states[k][:, 0], sim.states[k][br.start]), k
+    # ... and every branch moves away from it
+    assert (np.abs(br.states["qpos"][:, -1] - br.states["qpos"][:, 0]).max(1) > 1e-4).all()
+
+
+def test_oracle_branch_follows_the_expert_trunk(expert) -> None:  # noqa: ANN001
+    _, sim = expert
+    br = sim.branches
+    full = [b for b in _kind(br, "oracle") if br.start[b] + H <= STEPS]
+    assert len(full) == 3  # starts 0, 6, 12 lie wholly inside the trunk
+    for b in full:
+        s = br.start[b]
+        assert np.array_equal(br.actions[b], sim.actions[s: s + H])
+        for k in br.states:
+            assert np.array_equal(br.states[k][b], sim.states[k][s: s + H + 1]), (k, s)
+    # The variants are not the oracle: noise, rotation in xy, gripper flip (of the same point's chunk).
+    for b in _kind(br, "oracle_noise"):
+        assert not np.array_equal(br.actions[b], br.actions[_kind(br, "oracle")[b // K]])
+    for b in _kind(br, "oracle_flipped"):
+        ref = br.actions[_kind(br, "oracle")[b // K]]
+        assert np.array_equal(br.actions[b][:, 4], -ref[:, 4]) and np.array_equal(br.actions[b][:, :4], ref[:, :4])
+    for b in _kind(br, "oracle_rotated"):
+        ref = br.actions[_kind(br, "oracle")[b // K]]
+        assert np.allclose(br.actions[b][:, 2:], ref[:, 2:])
+        assert not np.allclose(br.actions[b][:, :2], ref[:, :2])
+    assert len(NOISE_SCALES) >= 2 and len(_kind(br, "oracle_noise")) == 2 * 4
+
+
+def test_other_subgoals_avoid_the_trunk_task() -> None:
+    from swmctl.envs.ogbench_cube.branches import BranchRoller
+    from swmctl.envs.ogbench_cube.oracles import ExpertPolicy, GraspPolicy
+    from swmctl.envs.ogbench_cube.tasks import parse_task
+    from swmctl.envs.ogbench_cube.world import _contact_model, _sim_env
+
+    env = _sim_env()
+    ob, info = env.reset(seed=1)
+    task = parse_task("stack_blue_yellow")
+    roller = BranchRoller(env, 3, 4, task, _contact_model(env))
+    rng = np.random.default_rng(0)
+    stacks = {(o.task.cube, o.task.base) for o in (roller._other_oracle("other_stack", ob, info, rng) for _ in range(60))}
+    grasps = {o.cube for o in (roller._other_oracle("other_grasp", ob, info, rng) for _ in range(30))}
+    reaches = {o.task.cube for o in (roller._other_oracle("other_reach", ob, info, rng) for _ in range(30))}
+    assert (1, 2) not in stacks and len(stacks) == 11
+    assert grasps == reaches == {0, 2, 3}
+    g = roller._other_oracle("other_grasp", ob, info, rng)
+    assert isinstance(g, GraspPolicy) and isinstance(roller._other_oracle("other_reach", ob, info, rng), ExpertPolicy)
+    assert np.allclose(g.target, info[f"privileged/block_{g.cube}_pos"] + (0, 0, GraspPolicy.LIFT))
+
+
+def test_stored_branch_labels_match_their_qpos(tmp_path) -> None:  # noqa: ANN001
+    import h5py
+
+    from swmctl.data.store import read_episode_group, write_episode_file
+    from swmctl.envs.ogbench_cube.predicates import compute_states
+    from swmctl.envs.ogbench_cube.world import _sim_env
+
+    # Long chunks from a short trunk: the grippers get down to the cubes (contact facts to check).
+    cfg = _cfg(policy="noisy", max_steps=4, branches=K, branch_every=2, branch_horizon=20)
+    ep, tm = WORLD.collect_episode(cfg, 7)
+    assert tm.branch_states == 2 * K * 20 and tm.branch > 0 and len(ep.branches) == 2 * K
+    write_episode_file(tmp_path / "ep.hdf5", ep)
+    with h5py.File(tmp_path / "ep.hdf5", "r") as f:
+        br = read_episode_group(f["data/demo_0"]).branches
+    assert br.kinds == KINDS and np.array_equal(br.actions, ep.branches.actions)
+    n = len(br) * (br.horizon + 1)
+    again, _ = compute_states(_sim_env()._model, br.states["qpos"].reshape(n, -1), br.states["qvel"].reshape(n, -1))
+    for k in br.states:
+        assert np.array_equal(again[k].reshape(br.states[k].shape), br.states[k]), k
+    assert br.states["gripper_touching"].any()  # the test is not vacuous
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--branches", "0"], "--branches must be >= 1"),
+    (["--branches", "3", "--branch-every", "0"], "--branch-every must be >= 1"),
+    (["--branches", "3", "--branch-horizon", "-2"], "--branch-horizon must be >= 1"),
+    (["--policy", "diffusion"], "not available for env ogbench"),
+])
+def test_bad_branch_options_are_one_line_exit_2(tmp_path, args: list[str], msg: str) -> None:  # noqa: ANN001
+    out = tmp_path / "c"
+    r = subprocess.run([sys.executable, "-m", "swmctl", "collect", "--env", "ogbench", "--task", "stack_blue_yellow",
+                        "--seeds", "0", "--max-steps", "3", "--out", str(out), *args],
+                       capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and msg in lines[0], r.stderr
+    assert not out.exists()
