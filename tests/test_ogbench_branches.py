@@ -112,7 +112,11 @@ def test_oracle_branch_follows_the_expert_trunk(expert) -> None:  # noqa: ANN001
         ref = br.actions[_kind(br, "oracle")[b // K]]
         assert np.allclose(br.actions[b][:, 2:], ref[:, 2:])
         assert not np.allclose(br.actions[b][:, :2], ref[:, :2])
-    assert len(NOISE_SCALES) >= 2 and len(_kind(br, "oracle_noise")) == 2 * 4
+    # Two noise branches per point, at NOISE_SCALES[0] then [1]: the larger scale moves the
+    # first action (the same oracle action plus noise) further from the oracle's.
+    noisy = _kind(br, "oracle_noise").reshape(4, 2)
+    first = np.abs(br.actions[noisy][:, :, 0] - br.actions[_kind(br, "oracle")][:, None, 0]).mean(axis=(0, 2))
+    assert NOISE_SCALES[1] > NOISE_SCALES[0] and first[1] > 1.5 * first[0] > 0
 
 
 def test_other_subgoals_avoid_the_trunk_task() -> None:

@@ -60,7 +60,8 @@ def branch_plan(k: int) -> list[str]:
     return [_MIX[i % len(_MIX)] for i in range(k)]
 
 
-def _shadow_env() -> Any:
+def shadow_env() -> Any:
+    """The process's shadow state env (cached)."""
     if not _SHADOW:
         from swmctl.envs.ogbench_cube.env import make_cube_env
 
@@ -95,7 +96,7 @@ class BranchRoller:
     def __init__(self, env: Any, k: int, horizon: int, task: Task | None, contacts: ContactModel) -> None:
         self.env, self.k, self.horizon, self.task, self.contacts = env, int(k), int(horizon), task, contacts
         self.kinds = branch_plan(self.k)
-        self.shadow = _shadow_env()
+        self.shadow = shadow_env()
         bad = [n for n in _SIZES if getattr(env._model, n) != getattr(self.shadow._model, n)]
         if bad:
             raise SwmctlError(f"cannot branch: the trunk env's model differs from the state env's in {bad}")

@@ -197,10 +197,12 @@ class SimResult:
 
 def simulate(cfg: CollectConfig, seed: int, env: Any | None = None, record_frames: bool = False) -> SimResult:
     """Run the (checked) config's policy from ``reset(seed)`` in ``env`` (default: the state env)."""
-    from swmctl.envs.ogbench_cube.branches import BranchRoller
+    from swmctl.envs.ogbench_cube.branches import BranchRoller, shadow_env
     from swmctl.envs.ogbench_cube.predicates import compute_states, success_per_step
 
     env = _sim_env() if env is None else env
+    if cfg.branches:
+        shadow_env()  # created once per process, outside the episode's timings like the trunk env
     task: Task | None = parse_task(cfg.task) if cfg.task else None
     t0 = time.perf_counter()
     np.random.seed(seed)  # OGBench's oracles draw from the global RNG
