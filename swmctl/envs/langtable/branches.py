@@ -89,9 +89,15 @@ class BranchRoller:
     simulation is never stepped by a branch. Call :meth:`close` when the episode ends.
     """
 
-    def __init__(self, env: LangTableEnv, k: int, horizon: int, propose: ProposeFn | None = None):
+    def __init__(self, env: LangTableEnv, k: int, horizon: int, propose: ProposeFn | None = None,
+                 kinds: list[str] | None = None):
+        """``kinds`` overrides the default mix (:func:`branch_plan`), e.g. ``["policy"] * 8``."""
         self.env, self.k, self.horizon, self.propose = env, int(k), int(horizon), propose
-        self.kinds = branch_plan(self.k, propose is not None)
+        self.kinds = branch_plan(self.k, propose is not None) if kinds is None else list(kinds)
+        if len(self.kinds) != self.k or any(k not in KINDS for k in self.kinds):
+            raise ValueError(f"need {self.k} branch kinds from {KINDS}, got {self.kinds}")
+        if "policy" in self.kinds and propose is None:
+            raise ValueError("policy branches need a proposer")
         trunk = env.scene
         xy, yaw, _ = trunk.block_poses()
         self.shadow = S.Scene((trunk.image_h, trunk.image_w))
