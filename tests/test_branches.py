@@ -266,3 +266,28 @@ def test_bad_branch_options_are_one_line_errors(tmp_path, extra, msg):
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
     assert len(lines) == 1 and msg in lines[0] and "Traceback" not in r.stderr
+
+
+def test_base_policy_rollouts_with_policy_branches(tmp_path):
+    """--policy diffusion: a trained base policy drives the trunk; half the branches are its samples."""
+    from swmctl.policies.train import train_policy
+
+    tiny = {"image_size": [45, 80], "stem_patch": 2, "encoder_channels": [8, 16], "num_keypoints": 4,
+            "obs_feature_dim": 16, "down_dims": [16, 32], "n_groups": 4, "step_embed_dim": 16, "kernel_size": 3}
+    run = {"batch_size": 8, "noise_samples": 2, "lr": 3e-3, "warmup_steps": 2, "eval_every": 6, "val_episodes": 1,
+           "model": tiny}
+
+    collect(_cfg(max_steps=30), [3, 4, 7, 11], tmp_path / "demos")  # short successful pushes
+    train_policy([tmp_path / "demos"], PUSH, tmp_path / "pol", run, max_steps=4, progress=False)
+    cfg = CollectConfig(env="langtable", policy="diffusion", task=PUSH, max_steps=8, branches=4, branch_horizon=16,
+                        policy_run=str(tmp_path / "pol"))
+    rep = collect(cfg, [7, 8], tmp_path / "roll")
+    again = collect(cfg, [7], tmp_path / "roll2")
+    assert rep.collected == 2 and rep.branches == 2 * 2 * 4 and again.collected == 1
+    a, b = TrajectoryStore(tmp_path / "roll"), TrajectoryStore(tmp_path / "roll2")
+    ea, eb = a.load(7), b.load(7)
+    assert ea.attrs["policy"] == "diffusion" and ea.num_steps == 8
+    assert np.array_equal(ea.actions, eb.actions) and np.array_equal(ea.branches.actions, eb.branches.actions)
+    kinds = [ea.branches.kinds[k] for k in ea.branches.kind]
+    assert kinds.count("policy") == len(kinds) // 2
+    assert np.all(np.abs(ea.branches.actions) <= 0.03 + 1e-7) and np.all(np.abs(ea.actions) <= 0.03 + 1e-7)
