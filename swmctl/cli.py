@@ -64,7 +64,8 @@ def collect(
     with --noise-scale action noise, replanning every 4 actions as the planners do).
     """
     from swmctl.data.collect import collect as run_collect
-    from swmctl.envs import CollectConfig, get_world
+    from swmctl.data.collect import prepare_config
+    from swmctl.envs import CollectConfig
     from swmctl.utils.progress import collect_progress
     from swmctl.utils.seeds import parse_seed_spec
 
@@ -75,7 +76,7 @@ def collect(
                         random_prob=random_prob, max_steps=max_steps, branches=branches or 0,
                         branch_every=branch_every, branch_horizon=branch_horizon,
                         policy_run=None if policy_run is None else str(policy_run))
-    get_world(env).check_config(cfg)  # fail on bad input before the progress bar starts
+    prepare_config(cfg)  # fail on bad input before the progress bar starts
     with collect_progress(len(seed_list)) as on_episode:
         report = run_collect(cfg, seed_list, out, workers=workers, episodes_per_shard=episodes_per_shard,
                              on_episode=on_episode)

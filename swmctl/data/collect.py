@@ -150,6 +150,18 @@ def _pack(out: Path, manifest: dict[str, Any], files: list[Path], env_meta: dict
         p.unlink(missing_ok=True)
 
 
+def prepare_config(cfg: CollectConfig) -> CollectConfig:
+    """The world's checks and defaults, and a base-policy run resolved to its real path (a
+    missing run is a one-line error before any work, not a crash in a worker)."""
+    cfg = get_world(cfg.env).check_config(cfg)
+    if cfg.policy_run:
+        from swmctl.policies.proposer import resolve_policy_checkpoint
+
+        resolve_policy_checkpoint(cfg.policy_run)
+        cfg = replace(cfg, policy_run=os.path.realpath(cfg.policy_run))
+    return cfg
+
+
 def collect(
     cfg: CollectConfig,
     seeds: list[int],
@@ -170,13 +182,7 @@ def collect(
         raise SwmctlError(f"--episodes-per-shard must be >= 1, got {episodes_per_shard}")
     if not seeds:
         raise SwmctlError("no seeds to collect")
-    world = get_world(cfg.env)
-    cfg = world.check_config(cfg)
-    if cfg.policy_run:
-        from swmctl.policies.proposer import resolve_policy_checkpoint
-
-        resolve_policy_checkpoint(cfg.policy_run)  # a missing run is a one-line error now, not in a worker
-        cfg = replace(cfg, policy_run=os.path.realpath(cfg.policy_run))
+    cfg = prepare_config(cfg)
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SwmctlError(f"--out {out} exists and is not a folder")

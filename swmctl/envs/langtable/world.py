@@ -112,7 +112,9 @@ class LangTableWorld:
         diffusion = cfg.policy == "diffusion"
         if diffusion and proposer is None:
             raise SwmctlError("--policy diffusion needs a base-policy proposer")
-        policy = None if diffusion else make_policy(cfg)
+        # a base-policy trunk has no scripted expert of its own: the task oracle (re-planned at
+        # every branch point) gives its branches the oracle kinds
+        policy = TaskOracle() if diffusion else make_policy(cfg)
         obs, info = env.reset(seed=seed)
         # The policy's randomness is its own stream, derived from the seed (not the env's);
         # branches draw from another stream, so the trunk is the same with or without them.
@@ -125,8 +127,7 @@ class LangTableWorld:
             gen = torch.Generator().manual_seed(int(seed))
             proposer.reset()
             proposer.observe(obs, info)
-        else:
-            policy.reset(info, rng)
+        policy.reset(info, rng)
         roller = None
         if cfg.branches:
             propose = (lambda n: proposer.propose(n, gen)) if diffusion else None
