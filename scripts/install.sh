@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Install swmctl on a fresh Debian machine: the GL libraries MuJoCo renders with (when root and
-# missing), the CPU build of torch, then the package with its test extras.
+# Install swmctl on a fresh Debian machine: the GL libraries MuJoCo renders with and headless Chromium
+# for the report test (when root and missing), the CPU build of torch, then the package with its test extras.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -12,6 +12,12 @@ if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
   if [ -n "$need" ]; then
     apt-get update -qq
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $need
+  fi
+  # headless Chromium for the report's browser test (tests/test_report.py skips without it); a
+  # failed install must not fail the set-up
+  if ! command -v chromium >/dev/null 2>&1; then
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium; } \
+      || echo "chromium not installed: the report's browser test will be skipped"
   fi
 fi
 

@@ -177,11 +177,13 @@ def ask(
                                            "about the current image."),
     model: Optional[Path] = typer.Option(None, help="Trained run folder (its best/ checkpoint) or a checkpoint."),
     json_out: bool = typer.Option(False, "--json", help="Print JSON for scripts."),
+    attention: Optional[Path] = typer.Option(None, help="Also save the named objects' and the robot's attention "
+                                             "maps over the image, now and after the actions (PNG)."),
 ) -> None:
     """Ask the world model yes/no questions about the state after the actions."""
     from swmctl.model.commands import run_ask
 
-    run_ask(image, questions, actions, model, json_out)
+    run_ask(image, questions, actions, model, json_out, attention=attention)
 
 
 @app.command()
@@ -234,15 +236,29 @@ def eval_cmd(
     max_steps: Optional[int] = typer.Option(None, help="Episode length (default: LangTable 120, OGBench 200)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     json_out: bool = typer.Option(False, "--json", help="Print the aggregate as JSON."),
+    report: bool = typer.Option(True, "--report/--no-report", help="Write report.html into the output folder."),
 ) -> None:
     """Closed-loop evaluation: replan every --execute actions; success rate with a 95% Wilson interval.
 
-    Writes eval_info.json (per-episode seeds and outcomes, aggregates), episodes/ and videos/.
+    Writes eval_info.json (per-episode seeds and outcomes, aggregates), episodes/, videos/ and report.html.
     """
     from swmctl.planning.commands import run_eval
 
     run_eval(task, model, policy, planner, seeds, ood, out, workers, videos, settings, execute, horizon,
-             subchunk, proposals, max_steps, progress, json_out)
+             subchunk, proposals, max_steps, progress, json_out, report=report)
+
+
+@app.command("report")
+def report_cmd(
+    paths: Optional[list[Path]] = typer.Argument(None, help="Eval folders ('swmctl eval'), training runs "
+                                                 "('swmctl train', world model or --kind policy) and "
+                                                 "'swmctl train --eval-only --json' output files."),
+    out: Path = typer.Option(Path("report.html"), help="The HTML page (videos are linked relative to it)."),
+) -> None:
+    """One static HTML page: success with 95% intervals, episodes, videos, plots, accuracy, training curves."""
+    from swmctl.report import write_report
+
+    Console().print(f"wrote {write_report(paths or [], out)}", highlight=False)
 
 
 @app.command("bench-speed")

@@ -158,13 +158,15 @@ class EmbeddedSWM(PreTrainedModel):
         return self.key(f), self.value(f)
 
     @staticmethod
-    def _attend(keys: torch.Tensor, values: torch.Tensor, queries: torch.Tensor,
-                image_index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _attend(keys: torch.Tensor, values: torch.Tensor, queries: torch.Tensor, image_index: torch.Tensor,
+                return_weights: bool = False) -> tuple[torch.Tensor, ...]:
         """Each query attends over its image's feature map.
 
         keys/values (B, d, h, w); queries (Q, R, d); image_index (Q,). Queries are grouped per
         image so that attention is one matrix product per image, instead of gathering a copy of
-        the feature map for every query (10x slower on a CPU).
+        the feature map for every query (10x slower on a CPU). Returns pooled features (Q, R, d)
+        and expected positions (Q, R, 2), and with ``return_weights`` also the softmax weights
+        (Q, R, h*w) that produced them (the same tensor, so the outputs do not change).
         """
         b, d, h, w = keys.shape
         qn, r, _ = queries.shape
@@ -185,21 +187,26 @@ class EmbeddedSWM(PreTrainedModel):
         coords = coords.view(b, -1, r, 2)[img, slot]
         inverse = torch.empty_like(order)
         inverse[order] = torch.arange(qn, device=keys.device)
+        if return_weights:
+            return pooled[inverse], coords[inverse], weights.view(b, -1, r, h * w)[img, slot][inverse]
         return pooled[inverse], coords[inverse]
 
     def forward(self, image_features: tuple[torch.Tensor, torch.Tensor], image_index: torch.Tensor,
                 input_ids: torch.Tensor, attention_mask: torch.Tensor, actions: torch.Tensor,
-                action_mask: torch.Tensor) -> dict[str, torch.Tensor]:
+                action_mask: torch.Tensor, return_attention: bool = False) -> dict[str, torch.Tensor]:
         """Answer logits for Q (image, actions, question) triples.
 
         ``image_features`` from :meth:`encode_image` for B images; ``image_index`` (Q,) picks each
         triple's image; ``actions`` (Q, T, act_dim) normalised to [-1, 1] with ``action_mask``
-        (Q, T) True where an action exists (T may be 0: zero-horizon questions).
+        (Q, T) True where an action exists (T may be 0: zero-horizon questions). With
+        ``return_attention`` the output also holds ``attention`` (Q, n_roles + 1, h, w): each role
+        query's and the robot query's softmax weights over the feature map (each sums to 1).
         """
         keys, values = image_features
         q, roles = self.question_encoder(input_ids, attention_mask.bool())
         queries = torch.cat([self.role_query(roles), self.robot_query.expand(q.shape[0], 1, -1)], 1)
-        pooled, now = self._attend(keys, values, queries, image_index)  # (Q, n_obj, d), (Q, n_obj, 2)
+        attended = self._attend(keys, values, queries, image_index, return_weights=return_attention)
+        pooled, now = attended[0], attended[1]  # (Q, n_obj, d), (Q, n_obj, 2)
         n_obj = queries.shape[1]
         obj = self.object_in(torch.cat([pooled, now], -1)) + self.kind_embed.weight[:n_obj]
         qn, t = actions.shape[:2]
@@ -220,8 +227,11 @@ class EmbeddedSWM(PreTrainedModel):
         gates = (self.word_gate(input_ids) * attention_mask.unsqueeze(-1).to(q.dtype)).sum(1)
         gamma, beta = (self.film(q) + gates).chunk(2, -1)
         h = self.head_in(x) * gamma + beta
-        return {"logits": self.head(h), "object_now": now, "object_future": future,
-                "object_features": pooled, "object_future_features": out}
+        result = {"logits": self.head(h), "object_now": now, "object_future": future,
+                  "object_features": pooled, "object_future_features": out}
+        if return_attention:
+            result["attention"] = attended[2].view(qn, n_obj, *keys.shape[2:])
+        return result
 
     def _init_weights(self, module: nn.Module) -> None:
         # Keep PyTorch's default initialisation (random FiLM weights matter: a zero-initialised

@@ -97,7 +97,7 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
 def run_eval(task: str | None, model: Path | None, policy: Path | None, planner: str | None, seeds: str,
              ood: bool, out: Path | None, workers: int, videos: int, settings: Sequence[str] | None,
              execute: int, horizon: int, subchunk: int, proposals: int, max_steps: int | None,
-             progress: bool, json_out: bool) -> dict[str, Any]:
+             progress: bool, json_out: bool, report: bool = True) -> dict[str, Any]:
     from swmctl.evaluation.runner import EvalConfig, evaluate
     from swmctl.model.commands import resolve_checkpoint
     from swmctl.utils.seeds import parse_seed_spec
@@ -140,6 +140,12 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
                        f"{(time.perf_counter() - t0) / succ['n']:.1f} s/episode")
 
         info = evaluate(cfg, out, workers=workers, videos=videos, on_episode=on_episode)
+    if report:
+        from swmctl.report import write_report
+
+        page = write_report([out], out / "report.html")
+        if not json_out:  # --json prints the aggregate alone, for scripts
+            console.print(f"report: {page}", highlight=False)
     if json_out:
         print(json.dumps(info["aggregated"]))
     else:
