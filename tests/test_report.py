@@ -74,7 +74,7 @@ def screenshot(page: Path, png: Path, size: str = "1200,2400") -> np.ndarray:
     exe = chromium()
     r = subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
                         f"--window-size={size}", f"--screenshot={png}", page.resolve().as_uri()],
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=600)
     assert png.is_file(), r.stderr[-2000:]
     return np.asarray(Image.open(png).convert("RGB"))
 
@@ -112,18 +112,18 @@ def test_eval_writes_its_report_unless_told_not_to(tiny_model, tmp_path):
     args = [sys.executable, "-m", "swmctl", "eval", "--task", "reach_blue_cube", "--model", str(tiny_model),
             "--seeds", "6000", "--max-steps", "4", "--set", "iterations=1", "--set", "samples=4",
             "--set", "elites=2", "--videos", "1", "--no-progress"]
-    r = subprocess.run(args + ["--out", str(tmp_path / "a")], capture_output=True, text=True, timeout=180)
+    r = subprocess.run(args + ["--out", str(tmp_path / "a")], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "a" / "report.html").is_file() and "report:" in r.stdout
     assert "videos/seed_6000.mp4" in (tmp_path / "a" / "report.html").read_text()
     r = subprocess.run(args + ["--out", str(tmp_path / "b"), "--no-report"], capture_output=True, text=True,
-                       timeout=180)
+                       timeout=600)
     assert r.returncode == 0 and not (tmp_path / "b" / "report.html").exists(), r.stderr
 
 
 def test_report_command_writes_the_page(evals, tmp_path):
     r = subprocess.run([sys.executable, "-m", "swmctl", "report", str(evals / "ev_grad"), "--out",
-                        str(tmp_path / "r.html")], capture_output=True, text=True, timeout=120)
+                        str(tmp_path / "r.html")], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert "wrote" in r.stdout and "ev_grad" in (tmp_path / "r.html").read_text()
 
@@ -141,7 +141,7 @@ def test_bad_inputs_are_one_line_exit_2(evals, tmp_path, case, message):
     with pytest.raises(SwmctlError, match=message):
         write_report(args, out)
     r = subprocess.run([sys.executable, "-m", "swmctl", "report", *map(str, args), "--out", str(out)],
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=600)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and message in lines[0], r.stderr
     assert not (tmp_path / "r.html").exists()

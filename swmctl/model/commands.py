@@ -132,7 +132,7 @@ def load_actions(path: Path | None) -> np.ndarray | None:
 
 
 def run_ask(image: Path | None, questions: Sequence[str] | None, actions: Path | None, model: Path | None,
-            json_out: bool) -> None:
+            json_out: bool, attention: Path | None = None) -> None:
     from swmctl.model.swm import SemanticWorldModel
 
     if image is None or not questions:
@@ -140,10 +140,21 @@ def run_ask(image: Path | None, questions: Sequence[str] | None, actions: Path |
     img = load_image(image)  # cheap checks before loading the model
     acts = load_actions(actions)
     m = SemanticWorldModel.load(resolve_checkpoint(model))
+    if attention is not None and m.backbone != "embedded":  # before any answer is printed
+        raise SwmctlError("attention maps are only available for the embedded model")
     p = m.prob_yes(img, acts, list(questions))
     rows = [{"question": q, "answer": "yes" if py >= 0.5 else "no", "p_yes": float(py)} for q, py in zip(questions, p)]
+    if attention is not None:
+        from swmctl.model.attention import attention_maps
+        from swmctl.report.attention import save_attention
+
+        save_attention(attention, img, attention_maps(m, img, acts, list(questions)))
     if json_out:
-        print(json.dumps({"image": str(image), "actions": 0 if acts is None else int(len(acts)), "answers": rows}))
+        extra = {} if attention is None else {"attention": str(attention)}
+        print(json.dumps({"image": str(image), "actions": 0 if acts is None else int(len(acts)), "answers": rows,
+                          **extra}))
         return
     for r in rows:
         print(f"{r['answer']:3s}  p(yes)={r['p_yes']:.3f}  {r['question']}")
+    if attention is not None:
+        print(f"attention maps: {attention}")

@@ -140,16 +140,17 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
                        f"{(time.perf_counter() - t0) / succ['n']:.1f} s/episode")
 
         info = evaluate(cfg, out, workers=workers, videos=videos, on_episode=on_episode)
+    page = None
     if report:
         from swmctl.report import write_report
 
         page = write_report([out], out / "report.html")
-        if not json_out:  # --json prints the aggregate alone, for scripts
-            console.print(f"report: {page}", highlight=False)
     if json_out:
         print(json.dumps(info["aggregated"]))
     else:
         print_eval_table([info], title=f"eval -> {out}")
+        if page is not None:
+            console.print(f"report: {page}", highlight=False)
     return info
 
 

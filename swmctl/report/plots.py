@@ -27,12 +27,22 @@ def success_bars(evals: Sequence[EvalRun]) -> bytes | None:
     x = np.arange(len(evals))
     ax.bar(x, rates, color="#4c78a8", yerr=[lows, highs], capsize=6, ecolor="#222")
     for xi, ev, r in zip(x, evals, rates):
-        ax.text(xi, 2, f"{ev.successes}/{len(ev.episodes)}", ha="center", va="bottom", color="white", fontsize=9)
-    ax.set_xticks(x, [ev.label for ev in evals], rotation=15 if len(evals) > 2 else 0, fontsize=8)
+        # inside a tall bar, above a short one, so 0/n stays readable
+        tall = r > 12
+        ax.text(xi if tall else xi + 0.06, 2 if tall else r + 2, f"{ev.successes}/{len(ev.episodes)}",
+                ha="center" if tall else "left", va="bottom", color="white" if tall else "#222", fontsize=9)
+    _folder_ticks(ax, evals)
     ax.set_ylim(0, 100)
     ax.set_ylabel("success (%)")
     ax.set_title("success rate, 95% Wilson interval")
     return png_bytes(fig)
+
+
+def _folder_ticks(ax: Any, evals: Sequence[EvalRun]) -> None:
+    """Eval folders by name (the summary table next to the plot gives task and agent)."""
+    tilt = len(evals) > 3
+    ax.set_xticks(range(len(evals)), [ev.folder.name for ev in evals], rotation=20 if tilt else 0,
+                  ha="right" if tilt else "center", fontsize=8)
 
 
 def _strip(evals: Sequence[EvalRun], value: Callable[[dict[str, Any]], float | None], ylabel: str,
@@ -54,7 +64,7 @@ def _strip(evals: Sequence[EvalRun], value: Callable[[dict[str, Any]], float | N
         ax.scatter(x[ok], v[ok], color="#2ca02c", label="success" if i == 0 else None, s=22)
         ax.scatter(x[~ok], v[~ok], color="#d62728", label="failure" if i == 0 else None, s=22)
         ax.hlines(v.mean(), i - 0.3, i + 0.3, color="#222", lw=1.5)
-    ax.set_xticks(range(len(evals)), [ev.label for ev in evals], fontsize=8)
+    _folder_ticks(ax, evals)
     ax.set_xlim(-0.6, len(evals) - 0.4)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
@@ -64,12 +74,12 @@ def _strip(evals: Sequence[EvalRun], value: Callable[[dict[str, Any]], float | N
 
 def value_gain_plot(evals: Sequence[EvalRun]) -> bytes | None:
     return _strip(evals, lambda r: r.get("mean_value_gain"), "mean value gain per plan",
-                  "value gain of the planner over its start, per episode (bar: mean)")
+                  "planner value gain per episode (bar: mean)")
 
 
 def plan_time_plot(evals: Sequence[EvalRun]) -> bytes | None:
     return _strip(evals, lambda r: r["plan_s"] / r["plans"] if r.get("plans") else None, "seconds per chunk",
-                  "planning time per action chunk, per episode (bar: mean)")
+                  "planning time per chunk (bar: mean)")
 
 
 def _series(log: Sequence[dict[str, Any]], get: Callable[[dict[str, Any]], Any]) -> tuple[list[int], list[float]]:
