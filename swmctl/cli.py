@@ -137,7 +137,8 @@ def train(
                                        "(--kind policy), e.g. push_red_moon_to_blue_cube."),
     out: Optional[Path] = typer.Option(None, help="Run folder: best/ and last/ checkpoints, trainer_state.pt, "
                                        "log.jsonl. Re-running the same command resumes it."),
-    kind: str = typer.Option("swm", help="swm (world model) | policy (diffusion base policy)."),
+    kind: str = typer.Option("swm", help="swm (world model) | policy (diffusion base policy) | idql (IDQL "
+                             "baseline, --data --task) | avd (video-diffusion baseline, --data)."),
     config: Optional[Path] = typer.Option(None, help="YAML config overriding the defaults (lr, batch sizes, "
                                           "aux_weight, eval_every, model: {...})."),
     max_minutes: Optional[float] = typer.Option(None, help="Wall-clock budget in minutes (default 60)."),
@@ -156,8 +157,18 @@ def train(
     """
     from swmctl.model import commands
 
-    if kind not in ("swm", "policy"):
-        raise SwmctlError(f"--kind must be swm or policy, got {kind!r}")
+    if kind not in ("swm", "policy", "idql", "avd"):
+        raise SwmctlError(f"--kind must be swm, policy, idql or avd, got {kind!r}")
+    if kind == "idql":
+        from swmctl.policies.commands import run_train_idql
+
+        run_train_idql(data, task, out, config, max_minutes, max_steps, seed)
+        return
+    if kind == "avd":
+        from swmctl.avd.commands import run_train_avd
+
+        run_train_avd(data, out, config, max_minutes, max_steps, seed)
+        return
     if kind == "policy":
         from swmctl.policies.commands import run_train_policy
 
@@ -218,7 +229,9 @@ def eval_cmd(
     model: Optional[Path] = typer.Option(None, help="World-model run folder (needed to plan)."),
     policy: Optional[Path] = typer.Option(None, help="Base-policy run folder: its proposals start the planner "
                                           "(or act alone with --planner none)."),
-    planner: str = typer.Option("mppi", help="mppi | gradient | none (the base policy alone)."),
+    planner: str = typer.Option("mppi", help="mppi | gradient | avd (MPPI on AVD-predicted frames, --avd) | "
+                                "idql (--policy IDQL_RUN acts alone) | none (the base policy alone)."),
+    avd: Optional[Path] = typer.Option(None, help="--planner avd: the video-diffusion run ('swmctl train --kind avd')."),
     seeds: str = typer.Option("6000-6049", help="Evaluation seeds, e.g. 6000-6049."),
     ood: bool = typer.Option(False, "--ood", help="Out-of-distribution variant (LangTable: the OOD block set; "
                              "OGBench: the new floor colour)."),
@@ -242,7 +255,7 @@ def eval_cmd(
     from swmctl.planning.commands import run_eval
 
     run_eval(task, model, policy, planner, seeds, ood, out, workers, videos, settings, execute, horizon,
-             subchunk, proposals, max_steps, progress, json_out)
+             subchunk, proposals, max_steps, progress, json_out, avd=avd)
 
 
 @app.command("bench-speed")

@@ -29,6 +29,7 @@ EPISODES = "episodes"
 VIDEOS = "videos"
 INFO = "eval_info.json"
 CONFIG = "eval_config.json"
+IDQL = "idql"  # the IDQL baseline is a planner name on the command line but a proposer in the agent
 
 
 @dataclass(frozen=True)
@@ -58,7 +59,7 @@ class EvalConfig:
     def check(self) -> None:
         if not self.seeds:
             raise SwmctlError("no seeds to evaluate")
-        if self.planner is not None and self.model is None:
+        if self.planner not in (None, IDQL) and self.model is None:
             raise SwmctlError("planning needs a world model: pass --model RUN_DIR")
         if self.planner is None and self.policy is None:
             raise SwmctlError("nothing to evaluate: pass --model with --planner, or --policy")
@@ -69,6 +70,16 @@ class EvalConfig:
 
 # -- worker side ----------------------------------------------------------------------------------
 _STATE: dict[str, Any] = {}
+
+
+def idql_proposer(policy: str, world: str, execute: int, settings: dict[str, Any]) -> Any:
+    """The IDQL agent at ``policy`` as a proposer; its one setting is ``samples`` (N chunks per choice)."""
+    from swmctl.policies.proposer import load_idql_proposer
+
+    unknown = sorted(set(settings) - {"samples"})
+    if unknown:
+        raise SwmctlError(f"idql settings: unknown {', '.join(unknown)} (known: samples)")
+    return load_idql_proposer(policy, world, execute, settings.get("samples"))
 
 
 def build_agent(cfg: EvalConfig) -> Any:
@@ -86,11 +97,14 @@ def build_agent(cfg: EvalConfig) -> Any:
         model.network.eval()
         for p in model.network.parameters():
             p.requires_grad_(False)  # planning differentiates w.r.t. actions only
-    if cfg.policy is not None:
+    if cfg.planner == IDQL:  # acts alone, no world model
+        assert cfg.policy is not None
+        proposer = idql_proposer(cfg.policy, cfg.world, cfg.execute, cfg.planner_settings)
+    elif cfg.policy is not None:
         from swmctl.policies.proposer import load_proposer
 
         proposer = load_proposer(cfg.policy, cfg.world, cfg.horizon)
-    if cfg.planner is not None:
+    if cfg.planner not in (None, IDQL):
         planner = get_planner(cfg.planner, **cfg.planner_settings)
     torch.manual_seed(0)
     # no spec yet: run_episode gives one per episode (separate tasks draw their avoid blocks at reset)

@@ -97,7 +97,7 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
 def run_eval(task: str | None, model: Path | None, policy: Path | None, planner: str | None, seeds: str,
              ood: bool, out: Path | None, workers: int, videos: int, settings: Sequence[str] | None,
              execute: int, horizon: int, subchunk: int, proposals: int, max_steps: int | None,
-             progress: bool, json_out: bool) -> dict[str, Any]:
+             progress: bool, json_out: bool, avd: Path | None = None) -> dict[str, Any]:
     from swmctl.evaluation.runner import EvalConfig, evaluate
     from swmctl.model.commands import resolve_checkpoint
     from swmctl.utils.seeds import parse_seed_spec
@@ -112,19 +112,32 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
         policy = resolve_policy_checkpoint(policy)
     world = _world_of(ckpt, policy)
     name = None if planner in (None, "none") else planner
-    if name is not None and ckpt is None:
+    out = Path(out) if out is not None else Path("eval") / f"{task}{'_ood' if ood else ''}_{name or 'policy'}"
+    if avd is not None and name != "avd":
+        raise SwmctlError("--avd goes with --planner avd")
+    if name == "idql":  # the IDQL agent acts alone: its proposer picks the highest-Q chunk
+        from swmctl.evaluation.runner import idql_proposer
+
+        if policy is None:
+            raise SwmctlError("--planner idql needs --policy IDQL_RUN ('swmctl train --kind idql')")
+        chosen = parse_settings(settings)
+        idql_proposer(str(policy), world, execute, chosen)  # validate before any worker starts
+    elif name is not None and ckpt is None:
         raise SwmctlError("planning needs --model RUN_DIR (or --planner none with --policy)")
-    chosen: dict[str, Any] = {}
-    if name is not None:
+    chosen = chosen if name == "idql" else {}
+    if name not in (None, "idql"):
         from swmctl.planning.base import get_planner
 
         chosen = planner_settings(name, world, parse_settings(settings))
+        if name == "avd":
+            from swmctl.planning.avd import eval_settings
+
+            chosen = eval_settings(avd, chosen, out)
         get_planner(name, **chosen)  # validate before any worker starts
     cfg = EvalConfig(world=world, task=task, seeds=tuple(seed_list), model=str(ckpt) if ckpt else None,
                      policy=str(policy) if policy else None, planner=name, planner_settings=chosen,
                      ood=ood, horizon=horizon, subchunk=subchunk, execute=execute, proposals=proposals,
                      max_steps=max_steps)
-    out = Path(out) if out is not None else Path("eval") / f"{task}{'_ood' if ood else ''}_{name or 'policy'}"
     bar = Progress(TextColumn("[bold]eval"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
                    TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=Console(stderr=True),
                    disable=not progress)
@@ -171,7 +184,7 @@ def print_eval_table(infos: Sequence[dict[str, Any]], title: str = "eval") -> No
         table.add_column(col)
     for info in infos:
         c, a = info["config"], info["aggregated"]
-        agent = (c["planner"] or "policy") + (" + policy" if c["planner"] and c["policy"] else "")
+        agent = (c["planner"] or "policy") + (" + policy" if c["planner"] not in (None, "idql") and c["policy"] else "")
         lo, hi = a["ci95"]
         table.add_row(c["task"], "yes" if c["ood"] else "no", agent, f"{a['pc_success']:.1f}%",
                       f"[{lo:.1f}, {hi:.1f}]", str(a["episodes"]),

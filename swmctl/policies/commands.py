@@ -1,4 +1,4 @@
-"""Body of ``swmctl train --kind policy``: validation, the training run, a one-line summary."""
+"""Bodies of ``swmctl train --kind policy | idql``: validation, the training run, a one-line summary."""
 
 from __future__ import annotations
 
@@ -9,6 +9,22 @@ from typing import Any, Sequence
 from rich.console import Console
 
 from swmctl.errors import SwmctlError
+
+
+def check_train_args(kind: str, data: Sequence[str | os.PathLike] | str | os.PathLike | None, task: str | None,
+                     out: str | os.PathLike | None, needs_task: bool = True) -> list[str | os.PathLike]:
+    """The collection folders of ``swmctl train --kind KIND``, after one-line checks of the arguments."""
+    if data is None or (not isinstance(data, (str, os.PathLike)) and len(data) == 0):
+        raise SwmctlError(f"swmctl train --kind {kind} needs --data DATA_DIR (a folder made by 'swmctl collect')")
+    if needs_task and not task:
+        raise SwmctlError(f"swmctl train --kind {kind} needs --task TASK (e.g. push_red_moon_to_blue_cube)")
+    if out is None:
+        raise SwmctlError(f"swmctl train --kind {kind} needs --out RUN_DIR")
+    dirs = [data] if isinstance(data, (str, os.PathLike)) else list(data)
+    for d in dirs:
+        if not Path(d).is_dir():
+            raise SwmctlError(f"no such collection folder: {d}")
+    return dirs
 
 
 def run_train_policy(data: Sequence[str | os.PathLike] | str | os.PathLike | None, task: str | None,
@@ -22,16 +38,7 @@ def run_train_policy(data: Sequence[str | os.PathLike] | str | os.PathLike | Non
     from swmctl.policies.config import PolicyTrainConfig
     from swmctl.policies.train import train_policy
 
-    if data is None or (not isinstance(data, (str, os.PathLike)) and len(data) == 0):
-        raise SwmctlError("swmctl train --kind policy needs --data DATA_DIR (a folder made by 'swmctl collect')")
-    if not task:
-        raise SwmctlError("swmctl train --kind policy needs --task TASK (e.g. push_red_moon_to_blue_cube)")
-    if out is None:
-        raise SwmctlError("swmctl train --kind policy needs --out RUN_DIR")
-    dirs = [data] if isinstance(data, (str, os.PathLike)) else list(data)
-    for d in dirs:
-        if not Path(d).is_dir():
-            raise SwmctlError(f"no such collection folder: {d}")
+    dirs = check_train_args("policy", data, task, out)
     cfg = PolicyTrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
     summary = train_policy(dirs, task, out, cfg, progress=progress, resume=resume)
     best = summary["best_val_loss"]
@@ -40,3 +47,24 @@ def run_train_policy(data: Sequence[str | os.PathLike] | str | os.PathLike | Non
                     f"({summary['samples_per_s']:.0f} samples/s, {summary['episodes']} episodes); "
                     f"held-out loss {'n/a' if best is None else f'{best:.4f}'}; checkpoints in {out}/best and {out}/last")
     return summary
+
+
+def run_train_idql(data: Sequence[str | os.PathLike] | None, task: str | None, out: str | os.PathLike | None,
+                   config: str | os.PathLike | None = None, max_minutes: float | None = None,
+                   max_steps: int | None = None, seed: int | None = None, progress: bool = True) -> dict[str, Any]:
+    """Train (or resume) the IDQL baseline of ``task`` on every episode of ``data``; one summary line."""
+    from swmctl.policies.idql_train import IDQLTrainConfig, train_idql
+
+    dirs = check_train_args("idql", data, task, out)
+    cfg = IDQLTrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
+    s = train_idql(dirs, str(task), out, cfg, progress=progress)
+    r = s["last_record"]
+
+    def fmt(k: str) -> str:
+        return "n/a" if r.get(k) is None else f"{r[k]:.4f}"
+
+    state = "stopped (resume by re-running)" if s["interrupted"] else "trained"
+    Console().print(f"{state} IDQL to step {s['step']} in {s['elapsed_s']:.0f} s on {s['transitions']} transitions "
+                    f"({s['successes']} reach success); held-out BC {fmt('val_bc_loss')}, V {fmt('val_v_loss')}, "
+                    f"Q {fmt('val_q_loss')}; agent in {s['last']}", highlight=False)
+    return s

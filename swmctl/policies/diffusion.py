@@ -318,7 +318,12 @@ class ClosedLoopPolicy:
         when given, are observed first (the frame reached by the last executed action)."""
         if frame is not None:
             self.observe(frame, state)
+        frames, states = self.history()
+        return self.policy.sample(frames, states, n=n, generator=generator)
+
+    def history(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """The last ``obs_steps`` frames, oldest first, and their states (None for an image-only policy)."""
         if not self._frames:
             raise SwmctlError("no observation yet: call reset(frame, state) at the start of an episode")
         states = np.stack(list(self._states)) if self.policy.config.state_dim else None
-        return self.policy.sample(np.stack(list(self._frames)), states, n=n, generator=generator)
+        return np.stack(list(self._frames)), states

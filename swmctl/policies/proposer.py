@@ -32,6 +32,48 @@ class PolicyProposer:
         return self.loop.propose(n=n, generator=generator)[:, : self.horizon]
 
 
+class IDQLProposer:
+    """An IDQL agent as the proposer of a policy-only agent: each call returns the highest-Q of
+    ``samples`` behaviour chunks (``n``, the agent's proposal count, is ignored: IDQL picks one)."""
+
+    def __init__(self, agent: Any, samples: int | None = None) -> None:
+        from swmctl.policies.diffusion import ClosedLoopPolicy
+
+        self.agent = agent
+        self.samples = int(samples if samples is not None else agent.config.num_samples)
+        if self.samples < 1:
+            raise SwmctlError(f"idql samples must be >= 1, got {self.samples}")
+        self.loop = ClosedLoopPolicy(agent.behaviour)
+        self.last_q: np.ndarray | None = None  # the Q of every sample at the last call
+
+    @property
+    def horizon(self) -> int:
+        return int(self.agent.config.policy.horizon)
+
+    def reset(self) -> None:
+        self.loop.reset()
+
+    def observe(self, frame: np.ndarray, info: dict[str, Any]) -> None:
+        self.loop.observe(frame, info if self.agent.config.policy.state_dim else None)
+
+    def propose(self, n: int, generator: torch.Generator) -> np.ndarray:
+        frames, states = self.loop.history()
+        best, self.last_q, _ = self.agent.act(frames, states, n=self.samples, generator=generator)
+        return best[None]
+
+
+def load_idql_proposer(path: str | Path, world: str, execute: int, samples: int | None = None) -> IDQLProposer:
+    from swmctl.policies.idql import IDQLPolicy
+
+    agent = IDQLPolicy.load(resolve_policy_checkpoint(path))
+    if agent.config.policy.world != world:
+        raise SwmctlError(f"the IDQL agent is for {agent.config.policy.world}, the evaluation for {world}")
+    prop = IDQLProposer(agent, samples)
+    if not 1 <= execute <= prop.horizon:
+        raise SwmctlError(f"--execute must be in [1, {prop.horizon}] for an IDQL agent (it proposes {prop.horizon} actions)")
+    return prop
+
+
 def resolve_policy_checkpoint(path: str | Path) -> Path:
     """A policy run folder (its ``best/``) or a checkpoint folder itself."""
     p = Path(path)
