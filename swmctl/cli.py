@@ -265,13 +265,15 @@ def bench_speed(
     world: str = typer.Option("langtable", help="langtable | ogbench (without --model)."),
     task: Optional[str] = typer.Option(None, help="Task whose questions are scored (default: reach)."),
     repeats: int = typer.Option(5, min=1, help="Timed plans per planner (the median is reported)."),
+    avd: Optional[Path] = typer.Option(None, help="AVD run folder (default: an untrained default-size AVD model)."),
     json_out: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """Time one planned action chunk: MPPI (8 iterations x 16 samples) and gradient (10 iterations,
-    one candidate), horizon 16, sub-chunk 8; and batched vs one-call-per-row scoring."""
+    """Time one planned action chunk: MPPI (8 iterations x 16 samples), gradient (10 iterations,
+    one candidate) and AVD (MPPI 10 x 16 on predicted frames), horizon 16, sub-chunk 8; and batched
+    vs one-call-per-row scoring."""
     from swmctl.planning.commands import run_bench_speed
 
-    run_bench_speed(model, world, task, repeats, json_out)
+    run_bench_speed(model, world, task, repeats, json_out, avd=avd)
 
 
 def main() -> None:

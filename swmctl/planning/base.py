@@ -89,4 +89,4 @@ def get_planner(name: str, **settings: Any) -> Planner:
 
 
 def _load_builtin() -> None:
-    from swmctl.planning import gradient, mppi  # noqa: F401  (registers them)
+    from swmctl.planning import avd, gradient, mppi  # noqa: F401  (registers them)

@@ -1,7 +1,8 @@
 """``swmctl bench-speed``: planning time per action chunk, and batched vs naive scoring.
 
 Settings of the paper's timing table: horizon 16, sub-chunk 8; MPPI 8 iterations x 16 samples;
-gradient 10 iterations on one candidate. Each timing is the median of ``repeats`` plans on a real
+gradient 10 iterations on one candidate; AVD: MPPI 10 iterations x 16 samples, each candidate's
+frame predicted by the AVD model and scored by the world model at zero horizon. Each timing is the median of ``repeats`` plans on a real
 LangTable (or OGBench) frame, after one warm-up plan. The scoring comparison times the value of one
 MPPI iteration (16 candidates x 2 prefixes x Q questions) as ONE batched model call against one
 call per (candidate, prefix, question), side by side in the same process.
@@ -18,7 +19,20 @@ import torch
 
 from swmctl.errors import SwmctlError
 
-PAPER_GPU_S = {"mppi": 4.48, "gradient": 1.56}  # their GPU, PaliGemma 3B, seconds per chunk
+PAPER_GPU_S = {"mppi": 4.48, "gradient": 1.56, "avd": 676.0}  # their GPU, PaliGemma 3B, seconds per chunk
+
+
+def default_avd(world: str, horizon: int) -> Any:
+    """An untrained AVD model of the default size for ``world`` (same compute as a trained one)."""
+    from swmctl.avd.config import IMAGE_SIZES, AVDConfig
+    from swmctl.avd.model import AVDModel
+    from swmctl.policies.config import world_spec
+
+    spec = world_spec(world)
+    torch.manual_seed(0)
+    return AVDModel.build(AVDConfig(world=world, source_image_size=spec.source_image_size,
+                                    image_size=IMAGE_SIZES[world], action_dim=spec.action_dim,
+                                    action_low=spec.action_low, action_high=spec.action_high, chunk=horizon))
 
 
 def default_model(world: str, task: str) -> Any:
@@ -56,8 +70,9 @@ def _median_time(fn, repeats: int) -> tuple[float, list[float]]:
 
 
 def bench_speed(model: Any, world: str, task: str, repeats: int = 5, horizon: int = 16,
-                subchunk: int = 8) -> dict[str, Any]:
-    """Median seconds per planned chunk (MPPI, gradient) and the batched/naive scoring ratio."""
+                subchunk: int = 8, avd: Any = None) -> dict[str, Any]:
+    """Median seconds per planned chunk (MPPI, gradient, AVD: MPPI 10 x 16 on predicted frames)
+    and the batched/naive scoring ratio. ``avd``: an AVDModel (default: untrained, default size)."""
     from swmctl.planning.base import get_planner
     from swmctl.planning.gradient import defaults_for
     from swmctl.planning.spec import load_task_spec
@@ -75,10 +90,12 @@ def bench_speed(model: Any, world: str, task: str, repeats: int = 5, horizon: in
     out: dict[str, Any] = {"world": world, "task": task, "horizon": horizon, "subchunk": subchunk,
                            "questions": len(goal.questions), "prefixes": value.prefixes,
                            "threads": torch.get_num_threads(), "repeats": repeats, "planners": {}}
-    settings = {"mppi": {"iterations": 8, "samples": 16}, "gradient": defaults_for(world)}
+    settings = {"mppi": {"iterations": 8, "samples": 16}, "gradient": defaults_for(world),
+                "avd": {"iterations": 10, "samples": 16}}
     proposal = np.zeros((horizon, value.action_dim), np.float32)
     for name, kw in settings.items():
-        planner = get_planner(name, **kw)
+        extra = {"avd": avd if avd is not None else default_avd(world, horizon)} if name == "avd" else {}
+        planner = get_planner(name, **kw, **extra)
         prop = proposal if name == "gradient" else None
         calls: list[int] = []
 

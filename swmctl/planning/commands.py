@@ -198,7 +198,8 @@ def print_eval_table(infos: Sequence[dict[str, Any]], title: str = "eval") -> No
                       f"{a['pc_success']:.1f}% (95% Wilson interval [{lo:.1f}, {hi:.1f}])", highlight=False, soft_wrap=True)
 
 
-def run_bench_speed(model: Path | None, world: str, task: str | None, repeats: int, json_out: bool) -> dict[str, Any]:
+def run_bench_speed(model: Path | None, world: str, task: str | None, repeats: int, json_out: bool,
+                    avd: Path | None = None) -> dict[str, Any]:
     from swmctl.model.commands import resolve_checkpoint
     from swmctl.model.swm import SemanticWorldModel
     from swmctl.planning.bench import bench_speed, default_model
@@ -211,7 +212,12 @@ def run_bench_speed(model: Path | None, world: str, task: str | None, repeats: i
     task = task or ("reach_blue_cube" if world == "langtable" else "reach_red")
     if model is None:
         m = default_model(world, task)
-    res = bench_speed(m, world, task, repeats=repeats)
+    avd_model = None
+    if avd is not None:
+        from swmctl.avd.model import AVDModel, resolve_avd_checkpoint
+
+        avd_model = AVDModel.load(resolve_avd_checkpoint(avd))
+    res = bench_speed(m, world, task, repeats=repeats, avd=avd_model)
     res["model"] = str(model) if model else "untrained default embedded model"
     res["parameters"] = sum(p.numel() for p in m.network.parameters())
     if json_out:

@@ -51,6 +51,7 @@ class ValueFunction:
                  subchunk: int = 8, features: torch.Tensor | None = None) -> None:
         """``features`` from ``model.encode_image(image)`` skip encoding the image again."""
         self.model, self.subgoal = model, subgoal
+        self.image = image  # the current frame, for planners that predict frames from it (avd)
         self.horizon, self.subchunk = int(horizon), int(subchunk)
         self.prefixes = prefix_lengths(self.horizon, self.subchunk)
         if features is None:

@@ -1,0 +1,175 @@
+"""AVD baseline: oracle denoising, persistence, training, the avd planner's value, input errors."""
+
+import sys
+
+import numpy as np
+import pytest
+import torch
+from test_policy_diffusion import synthetic_episode, write_store
+
+from swmctl.avd.config import AVDConfig, AVDTrainConfig
+from swmctl.avd.model import AVDModel, to_uint8, to_unit
+from swmctl.avd.train import train_avd
+from swmctl.errors import SwmctlError
+from swmctl.model.actions import ActionStats
+from swmctl.planning.avd import AVDPlanner, AVDValue, eval_settings
+from swmctl.planning.base import get_planner
+from swmctl.planning.spec import load_task_spec
+from swmctl.planning.value import ValueFunction
+
+TINY_AVD = {"chunk": 4, "channels": [8, 8, 16], "blocks": 1, "groups": 4, "embed_dim": 16, "num_inference_steps": 3}
+TINY_RUN = {"batch_size": 4, "warmup_steps": 2, "eval_every": 5, "val_episodes": 1, "psnr_pairs": 2, "lr": 3e-3,
+            "model": TINY_AVD}
+
+
+def tiny_avd(seed: int = 0) -> AVDModel:
+    torch.manual_seed(seed)
+    return AVDModel.build(AVDConfig.from_dict({**AVDConfig().to_dict(), **TINY_AVD}))
+
+
+class StubSWM:
+    """Answers depend on the image only (its mean red and green), as a zero-horizon SWM's do."""
+
+    action_stats = ActionStats.from_bounds(-0.03, 0.03, dim=2)
+
+    def __init__(self):
+        self.images = []
+
+    def encode_image(self, image):
+        return torch.zeros(1, 4)
+
+    def score(self, image, candidates, questions, prefix_lengths=None, image_features=None):
+        n, pre = len(candidates), len(prefix_lengths or [candidates.shape[1]])
+        if image is not None:
+            self.images.append(np.array(image))
+            r, g = (np.asarray(image, np.float64)[..., :2].mean((0, 1)) / 255.0)
+        else:
+            r, g = 0.5, 0.5
+        p = torch.tensor([[r, g, 0.3][: len(questions)]], dtype=torch.float32)
+        return p.expand(n * pre, -1).reshape(n, pre, len(questions))
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    root = tmp_path_factory.mktemp("avd") / "lt"
+    return write_store(root, [synthetic_episode(s, 8 + s % 3) for s in range(10)])
+
+
+def test_oracle_noise_model_gives_back_the_frame():
+    model = tiny_avd()
+    frame = np.random.default_rng(0).integers(0, 256, (1, 48, 80, 3), dtype=np.uint8)
+    x0 = to_unit(torch.from_numpy(frame))
+    abar = model.inference_scheduler.alphas_cumprod
+
+    def oracle(x, t):  # the true noise of x around x0 at step t
+        return (x - abar[t].sqrt() * x0) / (1 - abar[t]).sqrt()
+
+    out = model.denoise(x0, torch.zeros(1, 4, 2), torch.Generator().manual_seed(1), eps_model=oracle)
+    torch.testing.assert_close(out, x0, atol=1e-4, rtol=0)
+    np.testing.assert_array_equal(to_uint8(out), frame)
+    # one training-scheduler step with the true noise predicts x0 at every noise level
+    eps = torch.randn(x0.shape, generator=torch.Generator().manual_seed(2))
+    for t in (0, 10, 50, 99):
+        xt = model.train_scheduler.add_noise(x0, eps, torch.tensor([t]))
+        pred = model.train_scheduler.step(eps, t, xt).pred_original_sample
+        torch.testing.assert_close(pred, x0, atol=2e-3, rtol=0)
+
+
+def test_save_load_gives_identical_predictions(tmp_path):
+    model = tiny_avd(seed=4)
+    model.save(tmp_path / "m")
+    back = AVDModel.load(tmp_path / "m")
+    frame = synthetic_episode(0, 4).rgb[0]
+    acts = torch.rand((3, 4, 2), generator=torch.Generator().manual_seed(0)) * 0.06 - 0.03
+    a = model.predict(frame, acts, torch.Generator().manual_seed(5), camera_size=True)
+    b = back.predict(frame, acts, torch.Generator().manual_seed(5), camera_size=True)
+    assert a.shape == (3, 180, 320, 3) and a.dtype == np.uint8
+    np.testing.assert_array_equal(a, b)
+    assert model.predict(frame, acts, torch.Generator().manual_seed(5)).shape == (3, 48, 80, 3)
+
+
+def test_tiny_training_lowers_the_loss_and_resumes(store, tmp_path):
+    logs = []
+    s = train_avd([str(store)], tmp_path / "run", {**TINY_RUN, "max_steps": 30, "eval_every": 15}, progress=False,
+                  on_log=logs.append)
+    assert s["step"] == 30 and s["pairs"] > 0
+    assert np.mean([r["loss"] for r in logs[-5:]]) < np.mean([r["loss"] for r in logs[:5]])
+    rec = s["last_record"]
+    assert np.isfinite(rec["val_psnr"]) and np.isfinite(rec["val_psnr_copy"])
+    s2 = train_avd([str(store)], tmp_path / "run", {**TINY_RUN, "max_steps": 32}, progress=False)
+    assert s2["step"] == 32
+    assert AVDModel.load(tmp_path / "run" / "last").config.chunk == 4
+
+
+def test_avd_value_is_the_swm_zero_horizon_score_on_the_predicted_frame():
+    avd, swm = tiny_avd(), StubSWM()
+    goal = load_task_spec("langtable", "reach_blue_cube").subgoals[0]
+    image = synthetic_episode(1, 4).rgb[0]
+    value = AVDValue(avd, swm, image, goal, horizon=4, seed=11)
+    acts = torch.rand((5, 4, 2), generator=torch.Generator().manual_seed(0)) * 0.06 - 0.03
+    v = value(acts)
+    frames = avd.predict(image, acts, torch.Generator().manual_seed(11), camera_size=True)
+    assert frames.shape == (5, 180, 320, 3)
+    for f, vi in zip(frames, v):
+        p = swm.score(f, torch.zeros(1, 0, 2), goal.questions, [0])[0, 0]
+        want = float((torch.where(torch.from_numpy(goal.desired), p, 1 - p) * torch.from_numpy(goal.weights)).sum())
+        assert float(vi) == pytest.approx(want, rel=1e-6)
+    # the SWM saw the predicted frames at the camera's size
+    assert all(im.shape == (180, 320, 3) for im in swm.images)
+    torch.testing.assert_close(value(acts), v)  # common random numbers: same chunk, same value
+
+
+def test_avd_planner_plans_in_bounds_and_saves_strips(tmp_path):
+    swm = StubSWM()
+    goal = load_task_spec("langtable", "reach_blue_cube").subgoals[0]
+    image = synthetic_episode(2, 4).rgb[0]
+    planner = AVDPlanner(tiny_avd(), iterations=2, samples=4, elites=2, strips_dir=str(tmp_path / "strips"), strips=1)
+    value = ValueFunction(swm, image, goal, horizon=4, subchunk=4)
+    props = np.full((4, 4, 2), 0.01, np.float32)
+    result = planner.plan(value, props, torch.Generator().manual_seed(0))
+    assert result.actions.shape == (4, 2) and np.all(np.abs(result.actions) <= 0.03 + 1e-7)
+    assert result.model_calls == 4  # the proposal, 2 iterations, the final mean
+    assert result.value >= max(result.history) - 1e-9 and result.value_before is not None
+    strips = list((tmp_path / "strips").glob("strip_*.png"))
+    assert len(strips) == 1
+    import imageio.v2 as imageio
+
+    assert imageio.imread(strips[0]).shape == (180, 324 + 320, 3)
+
+
+def test_bad_inputs_are_one_line_errors(tmp_path):
+    avd = tiny_avd()
+    goal = load_task_spec("langtable", "reach_blue_cube").subgoals[0]
+    frame = synthetic_episode(0, 4).rgb[0]
+    cases = [
+        (lambda: avd.predict(frame[:100], torch.zeros(1, 4, 2)), "camera frames"),
+        (lambda: avd.predict(frame, torch.zeros(1, 5, 2)), "shape"),
+        (lambda: avd.predict(frame, torch.full((1, 4, 2), float("nan"))), "NaN"),
+        (lambda: AVDValue(avd, StubSWM(), frame, goal, horizon=16, seed=0), "predicts after 4"),
+        (lambda: get_planner("avd"), "needs an AVD model"),
+        (lambda: eval_settings(None, {}, tmp_path), "needs --avd"),
+        (lambda: eval_settings(tmp_path, {}, tmp_path), "holds no AVD checkpoint"),
+        (lambda: AVDModel.load(tmp_path), "not a swmctl AVD"),
+        (lambda: AVDTrainConfig.from_dict({"bogus": 1}), "unknown config"),
+        (lambda: AVDTrainConfig.from_dict({"model": {"world": "x"}}), "come from the data"),
+        (lambda: AVDConfig.from_dict({**AVDConfig().to_dict(), "image_size": [45, 80]}).check(), "divisible"),
+    ]
+    for fn, msg in cases:
+        with pytest.raises(SwmctlError, match=msg) as e:
+            fn()
+        assert "\n" not in str(e.value)
+
+
+def test_cli_errors_exit_2(tmp_path, monkeypatch, capsys):
+    from swmctl.cli import main
+
+    for args, msg in ((["train", "--kind", "avd", "--out", str(tmp_path / "o")], "needs --data"),
+                      (["train", "--kind", "idql", "--data", str(tmp_path), "--out", str(tmp_path / "o")], "needs --task"),
+                      (["eval", "--task", "reach_blue_cube", "--planner", "avd", "--avd", str(tmp_path)],
+                       "pass --model")):
+        monkeypatch.setattr(sys, "argv", ["swmctl", *args])
+        with pytest.raises(SystemExit) as e:
+            main()
+        assert e.value.code == 2
+        out = capsys.readouterr()
+        assert msg in " ".join((out.out + out.err).split())
