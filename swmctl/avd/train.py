@@ -23,7 +23,7 @@ from swmctl.errors import SwmctlError
 from swmctl.policies.config import world_spec
 from swmctl.policies.train import (LOG, SPLIT, STATE, VAL_SEED_OFFSET, _keys_json, _ProgressBar, _stop_requests,
                                    lr_factor, resolve_device, val_indices)
-from swmctl.policies.windows import split_episodes
+from swmctl.policies.windows import resumed_split, split_episodes
 from swmctl.utils.io import atomic_path, write_json_atomic
 
 
@@ -75,14 +75,7 @@ def train_avd(data_dirs: Sequence[str | os.PathLike], out_dir: str | os.PathLike
         saved = AVDModel.load(last_dir)
         if saved.config.world != world:
             raise SwmctlError(f"{out} is an AVD run for {saved.config.world}, the data is {world}")
-        try:
-            split = json.loads((last_dir / SPLIT).read_text())
-            val_set = {(os.path.realpath(d), int(s)) for d, s in split["val"]}
-        except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-            raise SwmctlError(f"cannot read {last_dir / SPLIT}: {e}") from None
-        held = [(os.path.realpath(k.data_dir), k.seed) in val_set for k in keys]
-        train_keys = [k for k, v in zip(keys, held) if not v]
-        val_keys = [k for k, v in zip(keys, held) if v]
+        train_keys, val_keys = resumed_split(last_dir / SPLIT, keys)
         mcfg = saved.config
     else:
         train_keys, val_keys = split_episodes(keys, cfg.val_episodes, cfg.seed)

@@ -33,7 +33,7 @@ from swmctl.policies.idql_data import Transitions, build_transitions, world_epis
 from swmctl.policies.normalize import MinMaxNormalizer, PolicyNormalization
 from swmctl.policies.train import (LOG, ONLINE, SPLIT, STATE, _keys_json, _ProgressBar, _stop_requests,
                                    held_out_loss, lr_factor, make_batch, resolve_device, val_indices)
-from swmctl.policies.windows import PolicyData, load_policy_data, split_episodes
+from swmctl.policies.windows import PolicyData, load_policy_data, resumed_split, split_episodes
 from swmctl.utils.io import atomic_path, write_json_atomic
 
 
@@ -144,16 +144,7 @@ def train_idql(data_dirs: Sequence[str | os.PathLike], task: str, out_dir: str |
         saved = IDQLPolicy.load(last_dir)
         if saved.config.policy.task != task or saved.config.policy.world != world:
             raise SwmctlError(f"{out} is an IDQL run for {saved.config.policy.task!r}, not {task!r}")
-        try:
-            split = json.loads((last_dir / SPLIT).read_text())
-            val_set = {(os.path.realpath(d), int(s)) for d, s in split["val"]}
-        except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-            raise SwmctlError(f"cannot read {last_dir / SPLIT}: {e}") from None
-        held_out = [(os.path.realpath(k.data_dir), k.seed) in val_set for k in keys]
-        val_keys = [k for k, v in zip(keys, held_out) if v]
-        train_keys = [k for k, v in zip(keys, held_out) if not v]
-        if not val_keys or not train_keys:
-            raise SwmctlError(f"the data of {out} changed: its held-out episodes are no longer there")
+        train_keys, val_keys = resumed_split(last_dir / SPLIT, keys)
     else:
         train_keys, val_keys = split_episodes(keys, cfg.val_episodes, cfg.seed)
     state_keys = spec.state_keys if cfg.use_state else ()

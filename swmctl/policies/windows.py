@@ -168,3 +168,19 @@ def load_policy_data(keys: Sequence[EpisodeKey], image_size: tuple[int, int], st
         raise SwmctlError(f"episodes were recorded at different frame sizes: {sorted(sizes)}")
     return PolicyData(np.concatenate(frames), np.concatenate(states), np.concatenate(actions),
                       build_windows(lengths, obs_steps, horizon), list(keys), sizes.pop())
+
+
+def resumed_split(split_file: Path, keys: Sequence[EpisodeKey]) -> tuple[list[EpisodeKey], list[EpisodeKey]]:
+    """(training, held-out) episodes of a resumed run from its ``split.json``, matched by resolved
+    folder and seed (the same folder named through a symlink or another working directory)."""
+    try:
+        split = json.loads(Path(split_file).read_text())
+        val_set = {(os.path.realpath(d), int(s)) for d, s in split["val"]}
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        raise SwmctlError(f"cannot read {split_file}: {e}") from None
+    held = [(os.path.realpath(k.data_dir), k.seed) in val_set for k in keys]
+    train = [k for k, v in zip(keys, held) if not v]
+    val = [k for k, v in zip(keys, held) if v]
+    if not train or not val:
+        raise SwmctlError(f"the data of {Path(split_file).parent.parent} changed: its held-out episodes are no longer there")
+    return train, val
