@@ -138,7 +138,8 @@ def train(
                                        "(--kind policy), e.g. push_red_moon_to_blue_cube."),
     out: Optional[Path] = typer.Option(None, help="Run folder: best/ and last/ checkpoints, trainer_state.pt, "
                                        "log.jsonl. Re-running the same command resumes it."),
-    kind: str = typer.Option("swm", help="swm (world model) | policy (diffusion base policy)."),
+    kind: str = typer.Option("swm", help="swm (world model) | policy (diffusion base policy) | idql (IDQL "
+                             "baseline, --data --task) | avd (video-diffusion baseline, --data)."),
     config: Optional[Path] = typer.Option(None, help="YAML config overriding the defaults (lr, batch sizes, "
                                           "aux_weight, eval_every, model: {...})."),
     max_minutes: Optional[float] = typer.Option(None, help="Wall-clock budget in minutes (default 60)."),
@@ -157,8 +158,18 @@ def train(
     """
     from swmctl.model import commands
 
-    if kind not in ("swm", "policy"):
-        raise SwmctlError(f"--kind must be swm or policy, got {kind!r}")
+    if kind not in ("swm", "policy", "idql", "avd"):
+        raise SwmctlError(f"--kind must be swm, policy, idql or avd, got {kind!r}")
+    if kind == "idql":
+        from swmctl.policies.commands import run_train_idql
+
+        run_train_idql(data, task, out, config, max_minutes, max_steps, seed)
+        return
+    if kind == "avd":
+        from swmctl.avd.commands import run_train_avd
+
+        run_train_avd(data, out, config, max_minutes, max_steps, seed)
+        return
     if kind == "policy":
         from swmctl.policies.commands import run_train_policy
 
@@ -221,7 +232,9 @@ def eval_cmd(
     model: Optional[Path] = typer.Option(None, help="World-model run folder (needed to plan)."),
     policy: Optional[Path] = typer.Option(None, help="Base-policy run folder: its proposals start the planner "
                                           "(or act alone with --planner none)."),
-    planner: str = typer.Option("mppi", help="mppi | gradient | none (the base policy alone)."),
+    planner: str = typer.Option("mppi", help="mppi | gradient | avd (MPPI on AVD-predicted frames, --avd) | "
+                                "idql (--policy IDQL_RUN acts alone) | none (the base policy alone)."),
+    avd: Optional[Path] = typer.Option(None, help="--planner avd: the video-diffusion run ('swmctl train --kind avd')."),
     seeds: str = typer.Option("6000-6049", help="Evaluation seeds, e.g. 6000-6049."),
     ood: bool = typer.Option(False, "--ood", help="Out-of-distribution variant (LangTable: the OOD block set; "
                              "OGBench: the new floor colour)."),
@@ -246,7 +259,7 @@ def eval_cmd(
     from swmctl.planning.commands import run_eval
 
     run_eval(task, model, policy, planner, seeds, ood, out, workers, videos, settings, execute, horizon,
-             subchunk, proposals, max_steps, progress, json_out, report=report)
+             subchunk, proposals, max_steps, progress, json_out, report=report, avd=avd)
 
 
 @app.command("report")
@@ -269,13 +282,15 @@ def bench_speed(
     world: str = typer.Option("langtable", help="langtable | ogbench (without --model)."),
     task: Optional[str] = typer.Option(None, help="Task whose questions are scored (default: reach)."),
     repeats: int = typer.Option(5, min=1, help="Timed plans per planner (the median is reported)."),
+    avd: Optional[Path] = typer.Option(None, help="AVD run folder (default: an untrained default-size AVD model)."),
     json_out: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """Time one planned action chunk: MPPI (8 iterations x 16 samples) and gradient (10 iterations,
-    one candidate), horizon 16, sub-chunk 8; and batched vs one-call-per-row scoring."""
+    """Time one planned action chunk: MPPI (8 iterations x 16 samples), gradient (10 iterations,
+    one candidate) and AVD (MPPI 10 x 16 on predicted frames), horizon 16, sub-chunk 8; and batched
+    vs one-call-per-row scoring."""
     from swmctl.planning.commands import run_bench_speed
 
-    run_bench_speed(model, world, task, repeats, json_out)
+    run_bench_speed(model, world, task, repeats, json_out, avd=avd)
 
 
 def main() -> None:
