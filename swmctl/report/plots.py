@@ -22,8 +22,9 @@ def success_bars(evals: Sequence[EvalRun]) -> bytes | None:
         rate = 100.0 * ev.successes / n if n else 0.0
         lo, hi = ev.interval()
         rates.append(rate)
-        lows.append(rate - 100 * lo)
-        highs.append(100 * hi - rate)
+        # clipped: at 0 or n successes the interval's end equals the rate up to rounding
+        lows.append(max(0.0, rate - 100 * lo))
+        highs.append(max(0.0, 100 * hi - rate))
     x = np.arange(len(evals))
     ax.bar(x, rates, color="#4c78a8", yerr=[lows, highs], capsize=6, ecolor="#222")
     for xi, ev, r in zip(x, evals, rates):
