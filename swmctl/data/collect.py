@@ -202,7 +202,7 @@ def collect(
     else:
         manifest = new_manifest(cfg.to_dict())
         save_manifest(out, manifest)
-    env_meta = world.env_meta(cfg)
+    env_meta = get_world(cfg.env).env_meta(cfg)
     staged = _recover(out, manifest)
 
     done = {int(s) for s in manifest["episodes"]} | set(staged)
