@@ -13,6 +13,7 @@ from typing import Optional
 import typer
 from typer._click.exceptions import ClickException  # typer vendors click; its own classes are raised
 from rich.console import Console
+from rich.markup import escape
 
 from swmctl.errors import SwmctlError
 
@@ -55,15 +56,17 @@ def collect(
     Resumable: finished episodes are kept, and re-running the same command skips them.
     """
     from swmctl.data.collect import collect as run_collect
-    from swmctl.envs import CollectConfig, get_world
+    from swmctl.data.collect_checks import check_collect_request
+    from swmctl.envs import CollectConfig
+    from swmctl.utils.lock import FolderLock
     from swmctl.utils.progress import collect_progress
     from swmctl.utils.seeds import parse_seed_spec
 
     seed_list = parse_seed_spec(seeds)
     cfg = CollectConfig(env=env, policy=policy, task=task, ood=ood, noise_scale=noise_scale,
                         random_prob=random_prob, max_steps=max_steps)
-    get_world(env).check_config(cfg)  # fail on bad input before the progress bar starts
-    with collect_progress(len(seed_list)) as on_episode:
+    check_collect_request(cfg, out)  # fail on bad input before the progress bar starts
+    with FolderLock(out), collect_progress(len(seed_list)) as on_episode:
         report = run_collect(cfg, seed_list, out, workers=workers, episodes_per_shard=episodes_per_shard,
                              on_episode=on_episode)
     out_console = Console()
@@ -246,7 +249,7 @@ def main() -> None:
     try:
         app(standalone_mode=False)
     except SwmctlError as e:
-        console.print(f"[red]error:[/red] {e}", highlight=False, soft_wrap=True)
+        console.print(f"[red]error:[/red] {escape(str(e))}", highlight=False, soft_wrap=True)
         sys.exit(2)
     except typer.Exit as e:
         sys.exit(e.exit_code)
@@ -256,8 +259,11 @@ def main() -> None:
     except KeyboardInterrupt:
         console.print("interrupted")
         sys.exit(130)
-    except ClickException as e:  # usage errors arrive here in non-standalone mode
-        e.show()
+    except ClickException as e:  # usage errors arrive here in non-standalone mode: one line too
+        ctx = getattr(e, "ctx", None)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        console.print(f"[red]error:[/red] {escape(' '.join(e.format_message().split()) + hint)}", highlight=False,
+                      soft_wrap=True)
         sys.exit(e.exit_code)
 
 

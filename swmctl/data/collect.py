@@ -21,8 +21,11 @@ from swmctl.data.store import (
     save_manifest,
     write_episode_file,
 )
+from swmctl.data.collect_checks import check_collect_options, config_difference, refuse_foreign_shards
+from swmctl.data.manifest import load_manifest
 from swmctl.envs import CollectConfig, get_world
 from swmctl.errors import SwmctlError
+from swmctl.utils.outdirs import check_out_folder
 
 _STAGED = re.compile(r"^ep_(\d+)\.hdf5$")
 _SHARD = re.compile(r"^shard_(\d+)\.hdf5$")
@@ -142,25 +145,22 @@ def collect(
         raise SwmctlError(f"--episodes-per-shard must be >= 1, got {episodes_per_shard}")
     if not seeds:
         raise SwmctlError("no seeds to collect")
+    check_collect_options(cfg)
     world = get_world(cfg.env)
     cfg = world.check_config(cfg)
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SwmctlError(f"--out {out} exists and is not a folder")
+    check_out_folder(out, "collection")
     (out / STAGING).mkdir(parents=True, exist_ok=True)
     mpath = out / MANIFEST
     if mpath.exists():
-        import json
-
-        try:
-            manifest = json.loads(mpath.read_text())
-        except json.JSONDecodeError as e:
-            raise SwmctlError(f"corrupt manifest {mpath}: {e}") from None
+        manifest = load_manifest(out)
         if manifest.get("config") != cfg.to_dict():
-            raise SwmctlError(
-                f"{out} already holds a different collection ({_describe(manifest.get('config', {}))}); "
-                "use another --out")
+            raise SwmctlError(f"{out} already holds a different collection ({config_difference(manifest['config'], cfg)}); "
+                              "use another --out")
     else:
+        refuse_foreign_shards(out)  # shards without a manifest are not this run's: never delete them
         manifest = new_manifest(cfg.to_dict())
         save_manifest(out, manifest)
     env_meta = world.env_meta(cfg)
@@ -215,8 +215,3 @@ def collect(
             del pending[:episodes_per_shard]
     report.wall_s = time.perf_counter() - t0
     return report
-
-
-def _describe(cfg: dict[str, Any]) -> str:
-    keys = ("env", "policy", "task", "ood")
-    return ", ".join(f"{k}={cfg.get(k)}" for k in keys)

@@ -23,6 +23,7 @@ import h5py
 import numpy as np
 
 from swmctl.data.episode import Episode
+from swmctl.data.manifest import load_manifest
 from swmctl.errors import SwmctlError
 from swmctl.utils.io import atomic_path, write_json_atomic
 
@@ -129,12 +130,7 @@ class TrajectoryStore:
             raise SwmctlError(f"no such collection folder: {self.root}")
         if not mpath.is_file():
             raise SwmctlError(f"{self.root} is not a swmctl collection (no {MANIFEST}); run 'swmctl collect' first")
-        try:
-            self.manifest = json.loads(mpath.read_text())
-        except json.JSONDecodeError as e:
-            raise SwmctlError(f"corrupt manifest {mpath}: {e}") from None
-        if self.manifest.get("format") != FORMAT_NAME:
-            raise SwmctlError(f"{mpath} is not a swmctl trajectory manifest")
+        self.manifest = load_manifest(self.root)  # structure and types checked
         self.refs: dict[int, EpisodeRef] = {}
         for seed, e in self.manifest.get("episodes", {}).items():
             self.refs[int(seed)] = EpisodeRef(int(seed), e["file"], e["demo"], int(e["num_steps"]), bool(e["success"]))

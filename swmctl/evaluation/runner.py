@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import os
 import signal
 import time
 from dataclasses import asdict, dataclass, field
@@ -22,8 +21,11 @@ import numpy as np
 
 from swmctl.errors import SwmctlError
 from swmctl.evaluation.envs import check_task, make_eval_env, success_of
+from swmctl.data.manifest import read_json
 from swmctl.evaluation.intervals import wilson_interval
+from swmctl.evaluation.records import load_episode_record
 from swmctl.utils.io import atomic_path, write_json_atomic
+from swmctl.utils.threads import choose_threads
 
 EPISODES = "episodes"
 VIDEOS = "videos"
@@ -164,14 +166,13 @@ def _from_dict(d: dict[str, Any]) -> EvalConfig:
 
 # -- parent side ----------------------------------------------------------------------------------
 def _load_done(folder: Path) -> dict[int, dict[str, Any]]:
+    """The episode records of a resumed evaluation; a malformed one stops with one line (it is
+    never deleted: the user decides whether to remove it and run that episode again)."""
     done = {}
     if folder.is_dir():
         for p in folder.glob("seed_*.json"):
-            try:
-                rec = json.loads(p.read_text())
-                done[int(rec["seed"])] = rec
-            except (OSError, ValueError, KeyError):
-                p.unlink(missing_ok=True)  # unreadable: run that episode again
+            rec = load_episode_record(p)
+            done[rec["seed"]] = rec
     return done
 
 
@@ -204,11 +205,8 @@ def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / CONFIG
     if cfg_path.exists():
-        try:
-            old = json.loads(cfg_path.read_text())
-        except (OSError, ValueError):
-            old = None
-        if old is not None and old != json.loads(json.dumps(cfg.identity())):
+        old = read_json(cfg_path, "evaluation settings")
+        if old != json.loads(json.dumps(cfg.identity())):
             raise SwmctlError(f"{out} holds an evaluation with other settings; use another --out")
     write_json_atomic(cfg_path, cfg.identity())
     done = {s: r for s, r in _load_done(out / EPISODES).items() if s in set(cfg.seeds)}
@@ -228,7 +226,7 @@ def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
 
     # never more threads than asked for (OMP_NUM_THREADS): two torch thread pools fighting over
     # the same cores run many times slower than one thread each
-    threads = max(1, min(torch.get_num_threads(), (os.cpu_count() or 1) // workers))
+    threads = choose_threads(workers=workers)
     pool = None
     try:
         if workers == 1:

@@ -6,12 +6,18 @@ import json
 from pathlib import Path
 from typing import Any, Sequence
 
-import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from swmctl.errors import SwmctlError
+from swmctl.utils import validate
+from swmctl.utils.lock import FolderLock
+from swmctl.utils.outdirs import check_out_folder
+from swmctl.utils.schema import check_against_defaults, init_defaults
+from swmctl.utils.signals import stop_requests
+from swmctl.utils.threads import apply_threads
+from swmctl.model.inputs import check_action_bounds, load_actions, load_image  # noqa: F401 (re-exported)
 
 
 def resolve_checkpoint(path: Path | None) -> Path:
@@ -35,11 +41,15 @@ def run_train(saqa: Path | None, out: Path | None, config: Path | None, base_mod
 
     if saqa is None or out is None:
         raise SwmctlError("swmctl train needs --saqa SAQA_DIR and --out RUN_DIR")
+    check_budget_options(max_minutes, max_steps, seed)
     check_backbone(base_model, lora)  # before the progress bar starts
     cfg = TrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
+    check_model_options(cfg.model, base_model, config)
     from swmctl.data.saqa.dataset import read_meta
 
     read_meta(saqa)  # a bad --saqa fails before the progress bar starts
+    check_out_folder(out, "world-model run")
+    apply_threads(cfg.threads)
     console = Console(stderr=True)
     progress = Progress(TextColumn("[bold]train"), BarColumn(), TextColumn("{task.fields[info]}"), TimeElapsedColumn(),
                         TextColumn("ETA"), TimeRemainingColumn(), console=console)
@@ -54,9 +64,44 @@ def run_train(saqa: Path | None, out: Path | None, config: Path | None, base_mod
             frac = max(r["elapsed_s"] / budget, r["step"] / cfg.max_steps)
             progress.update(task, completed=frac * budget, info=info)
 
-        last = train(saqa, out, cfg, on_log=on_log, base_model=base_model, lora=lora)
+        with FolderLock(out), stop_requests() as stop_requested:
+            last = train(saqa, out, cfg, on_log=on_log, base_model=base_model, lora=lora, should_stop=stop_requested)
+    if last.get("budget_spent"):
+        Console().print(f"{out} is already trained to step {last['step']} ({last['elapsed_s'] / 60:.1f} min): its "
+                        f"budget (max_steps {cfg.max_steps}, max_minutes {cfg.max_minutes:g}) is spent; nothing to do. "
+                        "Raise --max-steps / --max-minutes to train on.")
+        return
+    if stop_requested():
+        Console().print(f"interrupted at step {last.get('step')}: checkpoint saved in {out}/last; "
+                        "re-run the same command to resume")
+        raise SystemExit(130)
     Console().print(f"trained to step {last.get('step')} in {last.get('elapsed_s', 0):.0f} s; "
                     f"checkpoints in {out}/best and {out}/last")
+
+
+def check_budget_options(max_minutes: float | None, max_steps: int | None, seed: int | None) -> None:
+    """The budget options of ``swmctl train`` (both kinds): finite, positive, whole where a count."""
+    validate.optional(validate.positive, "--max-minutes", max_minutes)
+    validate.optional(validate.count, "--max-steps", max_steps)
+    validate.optional(validate.seed, "--seed", seed)
+
+
+def check_model_options(model: Any, base_model: Path | str | None, config: Path | None) -> None:
+    """The ``model:`` section of a train config: known keys of the backbone, values of their types."""
+    where = f"train config {config}: model" if config is not None else "model options"
+    if base_model is not None:
+        from swmctl.model.paligemma import OPTIONS
+
+        check_against_defaults(model, OPTIONS, where)
+        return
+    from swmctl.model.embedded import EmbeddedSWMConfig
+
+    defaults = init_defaults(EmbeddedSWMConfig)
+    fixed = ("vocab_size", "action_dim", "pad_token_id", "n_answers")  # set from the data and tokenizer
+    check_against_defaults(model, {k: v for k, v in defaults.items() if k not in fixed}, where)
+    for k, v in model.items():
+        if isinstance(v, int) and not isinstance(v, bool) and v < 1:
+            raise SwmctlError(f"{where}: {k} must be >= 1, got {v}")
 
 
 def run_eval_only(model: Path | None, saqa: Path | None, json_out: bool) -> None:
@@ -81,32 +126,6 @@ def run_eval_only(model: Path | None, saqa: Path | None, json_out: bool) -> None
         console.print("per horizon: " + ", ".join(f"{k} {v:.3f}" for k, v in rep.per_bucket.items()))
 
 
-def load_image(path: Path) -> np.ndarray:
-    from PIL import Image, UnidentifiedImageError
-
-    try:
-        with Image.open(path) as im:
-            return np.asarray(im.convert("RGB"), dtype=np.uint8)
-    except FileNotFoundError:
-        raise SwmctlError(f"no such image: {path}") from None
-    except (UnidentifiedImageError, OSError) as e:
-        raise SwmctlError(f"cannot read image {path}: {e}") from None
-
-
-def load_actions(path: Path | None) -> np.ndarray | None:
-    if path is None:
-        return None
-    try:
-        a = np.load(path, allow_pickle=False)  # never unpickle
-    except FileNotFoundError:
-        raise SwmctlError(f"no such actions file: {path}") from None
-    except (ValueError, OSError) as e:
-        raise SwmctlError(f"cannot read actions {path} (a .npy array of shape (T, action_dim)): {e}") from None
-    if a.dtype.kind not in "fiu":
-        raise SwmctlError(f"actions in {path} must be numbers, got dtype {a.dtype}")
-    return a.astype(np.float32)
-
-
 def run_ask(image: Path | None, questions: Sequence[str] | None, actions: Path | None, model: Path | None,
             json_out: bool) -> None:
     from swmctl.model.swm import SemanticWorldModel
@@ -116,6 +135,7 @@ def run_ask(image: Path | None, questions: Sequence[str] | None, actions: Path |
     img = load_image(image)  # cheap checks before loading the model
     acts = load_actions(actions)
     m = SemanticWorldModel.load(resolve_checkpoint(model))
+    check_action_bounds(acts, m.action_stats.low, m.action_stats.high, actions)
     p = m.prob_yes(img, acts, list(questions))
     rows = [{"question": q, "answer": "yes" if py >= 0.5 else "no", "p_yes": float(py)} for q, py in zip(questions, p)]
     if json_out:

@@ -31,6 +31,7 @@ from swmctl.model.actions import ActionStats
 from swmctl.model.batching import Batch, resize_frames
 from swmctl.model.embedded import EmbeddedSWM, EmbeddedSWMConfig
 from swmctl.model.paligemma import PaliGemmaSWM, from_base, load_network
+from swmctl.model.checkpoint import check_checkpoint
 from swmctl.model.tokenizer import build_tokenizer, load_tokenizer
 from swmctl.utils.io import atomic_dir
 
@@ -90,20 +91,19 @@ class SemanticWorldModel:
     def load(cls, path: str | os.PathLike) -> "SemanticWorldModel":
         """Load a checkpoint folder written by :meth:`save` (weights from safetensors only)."""
         path = Path(path)
-        if not (path / "config.json").is_file() or not (path / "model.safetensors").is_file():
-            raise SwmctlError(f"{path} is not a swmctl world-model checkpoint (config.json / model.safetensors missing)")
-        try:
-            meta = json.loads((path / META).read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise SwmctlError(f"cannot read {path / META}: {e}") from None
+        meta = check_checkpoint(path)  # structure and types of every file, one line per fault
         backbone = meta.get("backbone", "embedded")  # checkpoints from before the PaliGemma backbone
-        if backbone == "paligemma":
-            network, tok = load_network(path)
-        elif backbone == "embedded":
-            network = EmbeddedSWM.from_pretrained(str(path), local_files_only=True, use_safetensors=True)
-            tok = load_tokenizer(path)
-        else:
-            raise SwmctlError(f"{path / META} names an unknown backbone {backbone!r}")
+        try:
+            if backbone == "paligemma":
+                network, tok = load_network(path)
+            else:
+                network = EmbeddedSWM.from_pretrained(str(path), local_files_only=True, use_safetensors=True)
+                tok = load_tokenizer(path)
+        except SwmctlError:
+            raise
+        except Exception as e:  # noqa: BLE001 - a checkpoint that passed the checks but still fails to load
+            msg = (str(e).strip().splitlines() or [""])[0][:200]
+            raise SwmctlError(f"cannot load the checkpoint {path}: {type(e).__name__}: {msg}") from None
         network.eval()
         return cls(network, tok, ActionStats.load(path), meta["world"], tuple(meta["source_image_size"]),
                    base_model=meta.get("base_model"))

@@ -53,7 +53,11 @@ def load_tokenizer(path: str | os.PathLike) -> PreTrainedTokenizerFast:
     p = Path(path)
     if not (p / "tokenizer.json").is_file():
         raise SwmctlError(f"no tokenizer in {p} (tokenizer.json missing)")
-    return PreTrainedTokenizerFast.from_pretrained(str(p), local_files_only=True)
+    try:
+        return PreTrainedTokenizerFast.from_pretrained(str(p), local_files_only=True)
+    except Exception as e:  # noqa: BLE001 - the tokenizers library raises many kinds for a bad file
+        msg = (str(e).strip().splitlines() or [""])[0][:200]
+        raise SwmctlError(f"cannot read the tokenizer {p / 'tokenizer.json'}: {type(e).__name__}: {msg}") from None
 
 
 def answer_ids(tok: PreTrainedTokenizerFast) -> tuple[int, int]:

@@ -15,7 +15,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -29,7 +29,10 @@ from swmctl.model.batching import GroupedBatcher
 from swmctl.model.metrics import QAReport, evaluate
 from swmctl.model.paligemma import check_base_model
 from swmctl.model.swm import SemanticWorldModel
+from swmctl.data.saqa.checks import check_test_split
+from swmctl.model.run_state import CheckpointClock, load_run_state, restore_optimizer
 from swmctl.utils.io import atomic_path, read_yaml_mapping
+from swmctl.utils.schema import load_dataclass
 
 # Per-world facts the model needs: the camera frame size and the action bounds.
 WORLD_IO = {
@@ -53,16 +56,15 @@ class TrainConfig:
     eval_rows: int = 4096
     seed: int = 0
     model: dict[str, Any] = field(default_factory=dict)  # EmbeddedSWMConfig overrides
+    checkpoint_minutes: float = 5.0  # last/ + trainer_state.pt by time too (swmctl.model.run_state)
+    first_checkpoint_minutes: float = 0.5  # the first one early, so a kill in the first minutes loses little
+    threads: int = 0  # torch CPU threads; 0: chosen by swmctl.utils.threads (1 when the CPU is shared)
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike | None, overrides: dict[str, Any] | None = None) -> "TrainConfig":
         data: dict[str, Any] = read_yaml_mapping(path) if path is not None else {}
         data.update({k: v for k, v in (overrides or {}).items() if v is not None})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise SwmctlError(f"unknown config option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-        cfg = cls(**data)
+        cfg = load_dataclass(cls, data, f"train config {path}" if path is not None else "train options")
         cfg.check()
         return cfg
 
@@ -74,6 +76,7 @@ class TrainConfig:
             raise SwmctlError(f"lr must be a positive number, got {self.lr}")
         if self.max_minutes <= 0:
             raise SwmctlError(f"max_minutes must be > 0, got {self.max_minutes}")
+        check_train_numbers(self)
 
 
 def lr_factor(cfg: TrainConfig, step: int, elapsed_s: float) -> float:
@@ -100,8 +103,9 @@ def _all_questions(path: Path) -> list[str]:
 
 def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainConfig,
           on_log: Callable[[dict[str, Any]], None] | None = None, base_model: str | os.PathLike | None = None,
-          lora: bool = False) -> dict[str, Any]:
-    """Train (or resume) a world model; returns the final log record.
+          lora: bool = False, should_stop: Callable[[], bool] | None = None) -> dict[str, Any]:
+    """Train (or resume) a world model; returns the final log record (``budget_spent``: a resumed
+    run had nothing left to do). ``should_stop()`` true ends the run early with a checkpoint.
 
     ``base_model``: a local PaliGemma checkpoint folder to fine-tune (fully, or with LoRA adapters
     if ``lora``) instead of the embedded model; ``cfg.model`` then holds
@@ -115,6 +119,7 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
     acc = Accelerator(cpu=not torch.cuda.is_available())
     train_ds = SaqaDataset(saqa_dir, "train")
     test_ds = SaqaDataset(saqa_dir, "test")
+    check_test_split(saqa_dir, len(test_ds))  # training measures itself there: fail before training
     world = _world_of(train_ds)
     io = WORLD_IO[world]
     stats = ActionStats.from_bounds(io["low"], io["high"], dim=io["dim"])
@@ -143,8 +148,8 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     step, best, elapsed0 = 0, -1.0, 0.0
     if resume:
-        st = torch.load(state_path, weights_only=True)
-        opt.load_state_dict(st["optimizer"])
+        st = load_run_state(state_path)
+        restore_optimizer(opt, st, state_path)
         step, best, elapsed0 = int(st["step"]), float(st["best"]), float(st["elapsed"])
         trained_on = st.get("saqa")  # absent in states written before it was recorded
         if trained_on is not None and trained_on != _data_id(saqa_dir):
@@ -157,10 +162,14 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
                              questions_per_image=cfg.questions_per_image,
                              seed=cfg.seed * 1000 + acc.process_index + step,
                              max_question_len=model.config.max_question_len)
+    if resume and (step >= cfg.max_steps or elapsed0 >= cfg.max_minutes * 60):
+        return {"step": step, "elapsed_s": elapsed0, "budget_spent": True}
+    clock = CheckpointClock(elapsed0, cfg.first_checkpoint_minutes * 60, cfg.checkpoint_minutes * 60)
+    stopping = should_stop or (lambda: False)
     t0 = time.perf_counter()
     seen = 0
     record: dict[str, Any] = {}
-    while step < cfg.max_steps and elapsed0 + (time.perf_counter() - t0) < cfg.max_minutes * 60:
+    while step < cfg.max_steps and elapsed0 + (time.perf_counter() - t0) < cfg.max_minutes * 60 and not stopping():
         batch = batcher.next().to(acc.device)
         lr = cfg.lr * lr_factor(cfg, step, elapsed0 + time.perf_counter() - t0)
         for group in opt.param_groups:
@@ -175,7 +184,7 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         step += 1
         seen += len(batch.labels)
         elapsed = elapsed0 + time.perf_counter() - t0
-        last = step >= cfg.max_steps or elapsed >= cfg.max_minutes * 60
+        last = step >= cfg.max_steps or elapsed >= cfg.max_minutes * 60 or stopping()
         record = {"step": step, "loss": loss.item(), **m, "samples_per_s": seen * acc.num_processes / (time.perf_counter() - t0),
                   "lr": lr, "elapsed_s": elapsed, "processes": acc.num_processes}
         if step % cfg.eval_every == 0 or last:
@@ -194,6 +203,10 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
                 with open(out / "log.jsonl", "a") as f:
                     f.write(json.dumps(record) + "\n")
             acc.wait_for_everyone()
+        elif acc.is_main_process and clock.due(elapsed):  # a checkpoint by time (no evaluation)
+            model.network = acc.unwrap_model(network)
+            model.save(out / "last", {"data": str(saqa_dir), "steps": step, "saved": "by time"})
+            _save_state(state_path, opt, step, best, elapsed, saqa_dir)
         if on_log is not None and acc.is_main_process:
             on_log(record)
     return record
@@ -238,3 +251,17 @@ def eval_only(model_dir: str | os.PathLike, saqa_dir: str | os.PathLike, max_row
     if not out:
         raise SwmctlError(f"{saqa_dir} has no test rows")
     return out
+
+
+def check_train_numbers(cfg: TrainConfig) -> None:
+    """Ranges of the options the typed loading cannot express (counts >= 0, finite budgets)."""
+    from swmctl.utils import validate
+
+    validate.positive("max_minutes", cfg.max_minutes)
+    validate.seed("seed", cfg.seed)
+    for name in ("warmup_steps", "threads"):
+        validate.count(name, getattr(cfg, name), minimum=0)
+    for name in ("weight_decay", "aux_weight", "grad_clip"):
+        validate.number(name, getattr(cfg, name), lo=0)
+    validate.positive("checkpoint_minutes", cfg.checkpoint_minutes)
+    validate.positive("first_checkpoint_minutes", cfg.first_checkpoint_minutes)

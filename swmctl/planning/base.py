@@ -82,6 +82,7 @@ def get_planner(name: str, **settings: Any) -> Planner:
     _load_builtin()
     if name not in _PLANNERS:
         raise SwmctlError(f"unknown planner {name!r}: choose one of {', '.join(sorted(_PLANNERS))}")
+    settings = check_planner_settings(name, _PLANNERS[name], settings)
     try:
         return _PLANNERS[name](**settings)
     except TypeError as e:
@@ -90,3 +91,14 @@ def get_planner(name: str, **settings: Any) -> Planner:
 
 def _load_builtin() -> None:
     from swmctl.planning import gradient, mppi  # noqa: F401  (registers them)
+
+
+def check_planner_settings(name: str, cls: type, settings: dict[str, Any]) -> dict[str, Any]:
+    """Settings typed like the planner's defaults (an integer count, a finite number) and > 0."""
+    from swmctl.utils.schema import check_against_defaults, init_defaults
+
+    checked = check_against_defaults(settings, init_defaults(cls), f"--set ({name})", noun="planner")
+    for k, v in checked.items():
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and v <= 0:
+            raise SwmctlError(f"--set ({name}): {k} must be > 0, got {v}")
+    return checked

@@ -14,7 +14,11 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from swmctl.errors import SwmctlError
+from swmctl.utils import validate
 from swmctl.utils.io import atomic_path
+from swmctl.utils.lock import FolderLock
+from swmctl.utils.outdirs import check_out_file, check_out_folder
+from swmctl.utils.threads import apply_threads
 
 console = Console()
 
@@ -46,7 +50,8 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
              json_out: bool) -> None:
     import torch
 
-    from swmctl.model.commands import load_actions, load_image, resolve_checkpoint
+    from swmctl.model.commands import resolve_checkpoint
+    from swmctl.model.inputs import check_action_bounds, load_actions, load_image
     from swmctl.model.swm import SemanticWorldModel
     from swmctl.planning.base import get_planner
     from swmctl.planning.spec import load_task_spec
@@ -54,6 +59,10 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
 
     if task is None or image is None:
         raise SwmctlError("usage: swmctl plan --model RUN_DIR --task TASK --image IMG.png [--planner mppi|gradient]")
+    check_chunk_options(horizon, subchunk)
+    validate.count("--subgoal", subgoal)
+    validate.seed("--seed", seed)
+    check_out_file(out, ".npy", b"\x93NUMPY")
     img = load_image(image)
     prop = load_actions(proposal)
     overrides = parse_settings(settings)
@@ -67,6 +76,8 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
         raise SwmctlError(f"--subgoal must be in 1..{len(spec.subgoals)} for {task}")
     if prop is not None and prop.shape != (horizon, m.action_stats.dim):
         raise SwmctlError(f"--proposal must have shape ({horizon}, {m.action_stats.dim}), got {prop.shape}")
+    check_action_bounds(prop, m.action_stats.low, m.action_stats.high, proposal)
+    apply_threads()
     pl = get_planner(planner, **planner_settings(planner, m.world, overrides))
     goal = spec.subgoals[subgoal - 1]
     value = ValueFunction(m, img, goal, horizon, subchunk)
@@ -104,6 +115,13 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
 
     if task is None:
         raise SwmctlError("swmctl eval needs --task TASK")
+    check_chunk_options(horizon, subchunk, execute)
+    validate.count("--proposals", proposals)
+    validate.optional(validate.count, "--max-steps", max_steps)
+    if proposals != 1 and policy is None:
+        raise SwmctlError("--proposals applies with --policy RUN_DIR (base-policy samples) only")
+    if planner in (None, "none") and settings:
+        raise SwmctlError("--set applies to a planner, not to --planner none")
     seed_list = parse_seed_spec(seeds)
     ckpt = resolve_checkpoint(model) if model is not None else None
     if policy is not None:
@@ -125,6 +143,8 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
                      ood=ood, horizon=horizon, subchunk=subchunk, execute=execute, proposals=proposals,
                      max_steps=max_steps)
     out = Path(out) if out is not None else Path("eval") / f"{task}{'_ood' if ood else ''}_{name or 'policy'}"
+    check_out_folder(out, "evaluation")
+    cfg.check()
     bar = Progress(TextColumn("[bold]eval"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
                    TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=Console(stderr=True),
                    disable=not progress)
@@ -139,7 +159,8 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
             bar.update(tid, completed=done, info=f"success {succ['k']}/{succ['n']}  "
                        f"{(time.perf_counter() - t0) / succ['n']:.1f} s/episode")
 
-        info = evaluate(cfg, out, workers=workers, videos=videos, on_episode=on_episode)
+        with FolderLock(out):
+            info = evaluate(cfg, out, workers=workers, videos=videos, on_episode=on_episode)
     if json_out:
         print(json.dumps(info["aggregated"]))
     else:
@@ -147,7 +168,17 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
     return info
 
 
+def check_chunk_options(horizon: int, subchunk: int, execute: int | None = None) -> None:
+    """--horizon >= 1, --subchunk in [1, horizon] and --execute in [1, horizon]."""
+    validate.count("--horizon", horizon)
+    validate.number("--subchunk", subchunk, lo=1, hi=horizon, integer=True)
+    if execute is not None:
+        validate.number("--execute", execute, lo=1, hi=horizon, integer=True)
+
+
 def _world_of(ckpt: Path | None, policy: Path | None) -> str:
+    from swmctl.envs import WORLD_MODULES
+
     for folder in (ckpt, policy):
         if folder is None:
             continue
@@ -155,10 +186,14 @@ def _world_of(ckpt: Path | None, policy: Path | None) -> str:
             p = Path(folder) / name
             if p.is_file():
                 try:
-                    world = json.loads(p.read_text()).get("world")
+                    desc = json.loads(p.read_text())
                 except (OSError, ValueError):
-                    world = None
+                    raise SwmctlError(f"cannot read {p}: not a JSON file") from None
+                world = desc.get("world") if isinstance(desc, dict) else None
                 if world:
+                    if world not in WORLD_MODULES:
+                        raise SwmctlError(f"{p}: field 'world' names an unknown world {world!r}; known: "
+                                          f"{', '.join(sorted(WORLD_MODULES))}")
                     return str(world)
     if ckpt is None and policy is None:
         raise SwmctlError("pass --model RUN_DIR (world model) and/or --policy RUN_DIR (base policy)")

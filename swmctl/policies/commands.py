@@ -19,7 +19,10 @@ def run_train_policy(data: Sequence[str | os.PathLike] | str | os.PathLike | Non
     into the run folder ``out``; ``config`` is a YAML file of :class:`PolicyTrainConfig` options,
     and the other options override it when not None. Prints one summary line; returns the
     summary dict of :func:`swmctl.policies.train.train_policy`."""
+    from swmctl.model.commands import check_budget_options
     from swmctl.policies.config import PolicyTrainConfig
+    from swmctl.utils.lock import FolderLock
+    from swmctl.utils.outdirs import check_out_folder
     from swmctl.policies.train import train_policy
 
     if data is None or (not isinstance(data, (str, os.PathLike)) and len(data) == 0):
@@ -32,8 +35,11 @@ def run_train_policy(data: Sequence[str | os.PathLike] | str | os.PathLike | Non
     for d in dirs:
         if not Path(d).is_dir():
             raise SwmctlError(f"no such collection folder: {d}")
+    check_budget_options(max_minutes, max_steps, seed)
     cfg = PolicyTrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
-    summary = train_policy(dirs, task, out, cfg, progress=progress, resume=resume)
+    check_out_folder(out, "policy run")
+    with FolderLock(out):
+        summary = train_policy(dirs, task, out, cfg, progress=progress, resume=resume)
     best = summary["best_val_loss"]
     state = "stopped (resume by re-running)" if summary["interrupted"] else "trained"
     Console().print(f"{state} to step {summary['step']} in {summary['elapsed_s']:.0f} s "

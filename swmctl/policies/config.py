@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping
 
 
 from swmctl.errors import SwmctlError
 from swmctl.utils.io import read_yaml_mapping
+from swmctl.utils.schema import load_dataclass
 
 
 @dataclass(frozen=True)
@@ -111,13 +112,7 @@ class PolicyConfig:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "PolicyConfig":
-        known = {f.name: f for f in fields(cls)}
-        unknown = sorted(set(d) - set(known))
-        if unknown:
-            raise SwmctlError(f"unknown model option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-        tuples = {"source_image_size", "image_size", "state_keys", "encoder_channels", "down_dims"}
-        kw = {k: tuple(v) if k in tuples and isinstance(v, (list, tuple)) else v for k, v in d.items()}
-        return cls(**kw)
+        return load_dataclass(cls, d, "policy", noun="model")
 
 
 # Model fields the trainer sets from the data; a run's ``model:`` section may not override them.
@@ -163,14 +158,7 @@ class PolicyTrainConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "PolicyTrainConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise SwmctlError(f"unknown config option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-        kw = dict(data)
-        if "betas" in kw:
-            kw["betas"] = tuple(kw["betas"])
-        cfg = cls(**kw)
+        cfg = load_dataclass(cls, data, "policy train config")
         cfg.check()
         return cfg
 

@@ -18,13 +18,11 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
-import threading
 import time
-from contextlib import contextmanager, nullcontext
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -42,6 +40,7 @@ from swmctl.policies.networks import PolicyNetwork
 from swmctl.policies.normalize import MinMaxNormalizer, PolicyNormalization
 from swmctl.policies.windows import EpisodeKey, PolicyData, load_policy_data, select_episodes, split_episodes
 from swmctl.utils.io import atomic_path, write_json_atomic
+from swmctl.utils.signals import stop_requests
 
 ONLINE = "online.safetensors"
 STATE = "trainer_state.pt"
@@ -133,27 +132,7 @@ def _keys_json(keys: Sequence[EpisodeKey]) -> list[list[Any]]:
     return [[k.data_dir, k.seed] for k in keys]
 
 
-@contextmanager
-def _stop_requests() -> Iterator[Callable[[], bool]]:
-    """While active, SIGINT/SIGTERM ask the loop to stop after its current step (a second
-    Ctrl-C interrupts at once). Outside the main thread signals cannot be caught: no-op."""
-    flag = threading.Event()
-    if threading.current_thread() is not threading.main_thread():
-        yield flag.is_set
-        return
-    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-
-    def handler(signum: int, frame: Any) -> None:
-        flag.set()
-        signal.signal(signum, previous[signum])  # the next one acts as usual
-
-    for s in previous:
-        signal.signal(s, handler)
-    try:
-        yield flag.is_set
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
+_stop_requests = stop_requests  # shared with the world-model trainer (swmctl.utils.signals)
 
 
 class _ProgressBar:

@@ -8,6 +8,10 @@ from typing import Sequence
 from rich.console import Console
 
 from swmctl.errors import SwmctlError
+from swmctl.data.saqa.checks import check_one_world
+from swmctl.utils import validate
+from swmctl.utils.lock import FolderLock
+from swmctl.utils.outdirs import check_out_folder
 
 STATS_SPLITS = {"train": ("train",), "test": ("test",), "ood": ("ood_test",), "all": None}
 
@@ -49,10 +53,17 @@ def run_make_saqa(data_dirs: Sequence[Path], out: Path | None, *, horizons: int,
                           "to show the counts of an existing dataset")
     if stats and stats_split not in STATS_SPLITS:
         raise SwmctlError(f"--stats-split must be one of {', '.join(STATS_SPLITS)}, got {stats_split!r}")
+    validate.count("--horizons", horizons)
+    validate.count("--max-horizon", max_horizon, minimum=0)
+    validate.seed("--seed", seed)
+    validate.count("--per-family", per_family)
+    validate.optional(validate.number, "--test-fraction", test_fraction, lo=0, hi=1)
+    check_out_folder(out, "SAQA dataset")
+    check_one_world(data_dirs)
     rule = make_rule(test_seeds, test_fraction)
     opts = SaqaOptions(horizons=horizons, max_horizon=max_horizon, seed=seed, per_family=per_family,
                        balance=balance)
-    with saqa_progress(progress) as (on_start, on_episode):
+    with FolderLock(out), saqa_progress(progress) as (on_start, on_episode):
         report = make_saqa(list(data_dirs), out, opts, rule, on_start=on_start, on_episode=on_episode)
     console.print(f"wrote {report.rows} questions from {report.episodes} episodes to {out} in "
                   f"{report.wall_s:.1f} s ({report.rows_per_s:,.0f} rows/s, {report.bytes / 1e6:.1f} MB); "

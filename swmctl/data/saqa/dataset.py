@@ -22,6 +22,8 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from swmctl.data.manifest import read_json
+from swmctl.data.saqa.checks import check_meta
 from swmctl.data.saqa.generate import FORMAT_NAME, META, PARQUET, STATS
 from swmctl.data.saqa.splits import SPLITS
 from swmctl.data.saqa.stats import Counts, balance_weights
@@ -53,13 +55,7 @@ def read_meta(path: str | os.PathLike) -> dict[str, Any]:
     mpath = root / META
     if not mpath.is_file():
         raise SwmctlError(f"{root} is not a SAQA dataset (no {META}); run 'swmctl make-saqa' first")
-    try:
-        meta = json.loads(mpath.read_text())
-    except json.JSONDecodeError as e:
-        raise SwmctlError(f"corrupt {mpath}: {e}") from None
-    if meta.get("format") != FORMAT_NAME:
-        raise SwmctlError(f"{mpath} is not a SAQA dataset description")
-    return meta
+    return check_meta(read_json(mpath, "SAQA description"), mpath, FORMAT_NAME)
 
 
 def read_counts(path: str | os.PathLike) -> Counts:

@@ -28,7 +28,9 @@ from swmctl.data.saqa.splits import SPLITS, SplitRule
 from swmctl.data.saqa.stats import Counts
 from swmctl.data.saqa.templates import Template, get_templates
 from swmctl.data.store import TrajectoryStore
+from swmctl.data.saqa.checks import check_collections, check_finite_states
 from swmctl.errors import SwmctlError
+from swmctl.utils.outdirs import check_out_folder
 from swmctl.utils.io import atomic_path, write_json_atomic
 
 FORMAT_NAME = "swmctl-saqa"
@@ -239,6 +241,7 @@ def _read_episode(store: TrajectoryStore, seed: int, world: str) -> tuple[dict[s
             raise SwmctlError(f"{where}: state {k!r} has {len(v)} entries for {num_steps} actions (need T + 1)")
         if v.ndim >= 2 and k not in ("peg_xy", "gripper_pos") and v.shape[1] != len(names):
             raise SwmctlError(f"{where}: state {k!r} has {v.shape[1]} objects but {len(names)} names")
+    check_finite_states(states, where)
     return states, num_steps, tuple(str(n) for n in names)
 
 
@@ -285,8 +288,10 @@ def make_saqa(data_dirs: Sequence[str | Path], out: str | Path, opts: SaqaOption
         raise SwmctlError(f"--out {out} exists and is not a folder")
     if out.resolve() in resolved:
         raise SwmctlError("--out must not be a collection folder")
+    check_out_folder(out, "SAQA dataset")
     templates = get_templates(templates_dir)
     collections = [_open_collection(p) for p in paths]
+    check_collections(collections, rule)  # one world; --test-seeds naming some episode
     total_eps = sum(len(s) for s, _, _ in collections)
     if on_start is not None:
         on_start(total_eps)

@@ -1,0 +1,82 @@
+"""The loader of a collection's ``manifest.json``: structure and types checked, one line per fault."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from swmctl.errors import SwmctlError
+
+FORMAT_NAME = "swmctl-trajectories"  # also swmctl.data.store.FORMAT_NAME
+
+
+def read_json(path: Path, what: str) -> Any:
+    """A JSON file's value; unreadable or malformed files raise one line naming the file."""
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise SwmctlError(f"cannot read {what} {path}: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise SwmctlError(f"corrupt {what} {path}: not a text file") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise SwmctlError(f"corrupt {what} {path}: {e}") from None
+
+
+def _field(where: str, obj: dict[str, Any], key: str, tp: type | tuple[type, ...], name: str) -> Any:
+    if key not in obj:
+        raise SwmctlError(f"{where}: field {key!r} is missing")
+    v = obj[key]
+    if not isinstance(v, tp) or (isinstance(v, bool) and tp is int):
+        raise SwmctlError(f"{where}: field {key!r} must be {name}, got {v!r}"[:300])
+    return v
+
+
+def check_manifest(manifest: Any, mpath: str | os.PathLike) -> dict[str, Any]:
+    """``manifest`` if it has the layout ``swmctl collect`` writes, else one line naming the field."""
+    from swmctl.envs import WORLD_MODULES
+
+    where = str(mpath)
+    if not isinstance(manifest, dict):
+        raise SwmctlError(f"{where} is not a swmctl trajectory manifest (a JSON object expected, "
+                          f"got {type(manifest).__name__})")
+    if manifest.get("format") != FORMAT_NAME:
+        raise SwmctlError(f"{where} is not a swmctl trajectory manifest (field 'format' is {manifest.get('format')!r})")
+    cfg = _field(where, manifest, "config", dict, "a mapping")
+    env = _field(f"{where}: config", cfg, "env", str, "a world name")
+    if env not in WORLD_MODULES:
+        raise SwmctlError(f"{where}: config field 'env' names an unknown world {env!r}; known: "
+                          f"{', '.join(sorted(WORLD_MODULES))}")
+    for k, shard in enumerate(_field(where, manifest, "shards", list, "a list")):
+        at = f"{where}: shards[{k}]"
+        if not isinstance(shard, dict):
+            raise SwmctlError(f"{at} must be a mapping")
+        _field(at, shard, "file", str, "a file name")
+        seeds = _field(at, shard, "seeds", list, "a list of seeds")
+        if not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+            raise SwmctlError(f"{at}: field 'seeds' must hold integers")
+    for seed, e in _field(where, manifest, "episodes", dict, "a mapping").items():
+        at = f"{where}: episodes[{seed!r}]"
+        try:
+            int(seed)
+        except ValueError:
+            raise SwmctlError(f"{where}: episode key {seed!r} is not a seed") from None
+        if not isinstance(e, dict):
+            raise SwmctlError(f"{at} must be a mapping")
+        f = _field(at, e, "file", str, "a file name")
+        if Path(f).is_absolute() or ".." in Path(f).parts:
+            raise SwmctlError(f"{at}: field 'file' must be a name inside the collection, got {f!r}")
+        _field(at, e, "demo", str, "a group name")
+        if _field(at, e, "num_steps", int, "an integer") < 0:
+            raise SwmctlError(f"{at}: field 'num_steps' must be >= 0")
+        _field(at, e, "success", bool, "true or false")
+    return manifest
+
+
+def load_manifest(root: str | os.PathLike) -> dict[str, Any]:
+    """Read and check ``root/manifest.json``."""
+    mpath = Path(root) / "manifest.json"
+    return check_manifest(read_json(mpath, "manifest"), mpath)

@@ -1,0 +1,35 @@
+"""The loader of an evaluation's per-episode records (``episodes/seed_<s>.json``) on resume."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from swmctl.data.manifest import read_json
+from swmctl.errors import SwmctlError
+
+# field -> (accepted types, description); what summarize() and the tables read
+FIELDS: dict[str, tuple[tuple[type, ...], str]] = {
+    "seed": ((int,), "an integer"),
+    "success": ((bool,), "true or false"),
+    "steps": ((int,), "an integer"),
+    "plans": ((int,), "an integer"),
+    "plan_s": ((int, float), "a number"),
+    "wall_s": ((int, float), "a number"),
+}
+
+
+def load_episode_record(path: Path) -> dict[str, Any]:
+    rec = read_json(path, "episode record")
+    hint = "; delete it to run that episode again"
+    if not isinstance(rec, dict):
+        raise SwmctlError(f"{path} must be a JSON object{hint}")
+    for k, (types, desc) in FIELDS.items():
+        v = rec.get(k)
+        if k not in rec or not isinstance(v, types) or (isinstance(v, bool) and bool not in types):
+            raise SwmctlError(f"{path}: field {k!r} must be {desc}, got {v!r}{hint}")
+        if k != "success" and v < 0:
+            raise SwmctlError(f"{path}: field {k!r} must be >= 0, got {v!r}{hint}")
+    if path.name != f"seed_{rec['seed']}.json":
+        raise SwmctlError(f"{path}: field 'seed' is {rec['seed']}, not the seed of its file name{hint}")
+    return rec
