@@ -402,7 +402,7 @@ def cases(fx: Path) -> list[Case]:
         add(Case("train", "number", [*tb, "--seed", v], add_cfg(tiny)))
     for text in ["lr: fast\n", "model: 5\n", "model: {bogus: 1}\n", "bogus: 1\n", "eval_every: 0\n",
                  "images_per_batch: -1\n", "lr: .nan\n", "lr: -1\n", "max_minutes: .inf\n", "max_minutes: .nan\n",
-                 "max_steps: 1.5\n", "model: {d_model: x}\n", "model: {d_model: 0}\n", "model: [1, 2]\n",
+                 "eval_every: 2.5\n", "model: {d_model: x}\n", "model: {d_model: 0}\n", "model: [1, 2]\n",
                  "warmup_steps: -1\n", "threads: -1\n", "threads: two\n", "checkpoint_minutes: 0\n",
                  "first_checkpoint_minutes: .nan\n", "seed: -5\n", "aux_weight: -1\n", "grad_clip: yes\n",
                  "eval_rows: 1e9x\n", "{not yaml\n", "- a list\n", "model: {image_size: 5}\n", "weight_decay: .inf\n",

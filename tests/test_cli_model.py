@@ -63,7 +63,7 @@ def test_eval_only_reports_per_family(run):
     (lambda d: ("ask", d / "frame.png", "Is it?", "--actions", d / "nan.npy", "--model", d / "run"), "NaN"),
     (lambda d: ("train", "--saqa", d / "saqa", "--out", d / "x", "--base-model", d), "config.json missing"),
     (lambda d: ("train", "--saqa", d / "nope", "--out", d / "x"), "no such SAQA"),
-    (lambda d: ("train", "--saqa", d / "saqa", "--out", d / "x", "--max-minutes", "0"), "max_minutes"),
+    (lambda d: ("train", "--saqa", d / "saqa", "--out", d / "x", "--max-minutes", "0"), "--max-minutes must be > 0"),
     (lambda d: ("train", "--kind", "policy", "--data", d, "--out", d / "x"), "needs --task"),
     (lambda d: ("train", "--kind", "dance"), "--kind must be"),
 ])

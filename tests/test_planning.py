@@ -149,7 +149,7 @@ def test_unknown_planner_and_bad_settings_are_one_line_errors():
     assert {"mppi", "gradient"} <= set(planner_names())
     with pytest.raises(SwmctlError, match="unknown planner"):
         get_planner("cem")
-    with pytest.raises(SwmctlError, match="unexpected keyword"):
+    with pytest.raises(SwmctlError, match="unknown planner option"):
         get_planner("mppi", bogus=1)
     with pytest.raises(SwmctlError, match="elites"):
         get_planner("mppi", samples=4, elites=8)

@@ -180,13 +180,15 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
 
 def test_cli_end_to_end_and_errors(colls, tmp_path):
     out = tmp_path / "cli"
-    r = _cli(str(colls[0]), str(colls[1]), "--out", str(out), "--test-seeds", "6-7", "--stats", "--no-progress")
+    r = _cli(str(colls[0]), str(colls[1]), "--out", str(out), "--test-seeds", "6-7", "--no-progress")
+    assert r.returncode == 2 and "different worlds" in r.stderr and not out.exists()  # one world per dataset
+    r = _cli(str(colls[0]), "--out", str(out), "--test-seeds", "6-7", "--stats", "--no-progress")
     assert r.returncode == 0, r.stderr
     assert "wrote" in r.stdout and "after balancing" in r.stdout and "block_touching_block" in r.stdout
     meta = json.loads((out / "meta.json").read_text())
     assert meta["split"] == {"rule": "seeds", "test_seeds": "6-7"}
     r = _cli("--stats", "--out", str(out), "--stats-split", "all")
-    assert r.returncode == 0 and "cube_on_cube" in r.stdout
+    assert r.returncode == 0 and "block_moved" in r.stdout
     r = _cli(str(tmp_path / "nope"), "--out", str(tmp_path / "x"))
     assert r.returncode == 2 and "no such collection folder" in r.stderr
     r = _cli(str(colls[0]), "--out", str(tmp_path / "x"), "--test-seeds", "1-2", "--test-fraction", "0.2")

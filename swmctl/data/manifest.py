@@ -37,8 +37,6 @@ def _field(where: str, obj: dict[str, Any], key: str, tp: type | tuple[type, ...
 
 def check_manifest(manifest: Any, mpath: str | os.PathLike) -> dict[str, Any]:
     """``manifest`` if it has the layout ``swmctl collect`` writes, else one line naming the field."""
-    from swmctl.envs import WORLD_MODULES
-
     where = str(mpath)
     if not isinstance(manifest, dict):
         raise SwmctlError(f"{where} is not a swmctl trajectory manifest (a JSON object expected, "
@@ -46,10 +44,7 @@ def check_manifest(manifest: Any, mpath: str | os.PathLike) -> dict[str, Any]:
     if manifest.get("format") != FORMAT_NAME:
         raise SwmctlError(f"{where} is not a swmctl trajectory manifest (field 'format' is {manifest.get('format')!r})")
     cfg = _field(where, manifest, "config", dict, "a mapping")
-    env = _field(f"{where}: config", cfg, "env", str, "a world name")
-    if env not in WORLD_MODULES:
-        raise SwmctlError(f"{where}: config field 'env' names an unknown world {env!r}; known: "
-                          f"{', '.join(sorted(WORLD_MODULES))}")
+    _field(f"{where}: config", cfg, "env", str, "a world name")  # which worlds exist: the consumer says
     for k, shard in enumerate(_field(where, manifest, "shards", list, "a list")):
         at = f"{where}: shards[{k}]"
         if not isinstance(shard, dict):

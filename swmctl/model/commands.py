@@ -10,7 +10,9 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
+from swmctl.data.saqa.checks import check_test_split
 from swmctl.errors import SwmctlError
+from swmctl.model.checkpoint import check_checkpoint
 from swmctl.utils import validate
 from swmctl.utils.lock import FolderLock
 from swmctl.utils.outdirs import check_out_folder
@@ -28,7 +30,8 @@ def resolve_checkpoint(path: Path | None) -> Path:
     if not p.exists():
         raise SwmctlError(f"no such model folder: {p}")
     for cand in (p / "best", p / "last", p):
-        if (cand / "model.safetensors").is_file():
+        if any((cand / f).exists() for f in ("model.safetensors", "config.json", "swm.json")):
+            check_checkpoint(cand)  # an incomplete best/ is an error, not a silent fall-back to last/
             return cand
     raise SwmctlError(f"{p} holds no world-model checkpoint (model.safetensors)")
 
@@ -47,14 +50,16 @@ def run_train(saqa: Path | None, out: Path | None, config: Path | None, base_mod
     check_model_options(cfg.model, base_model, config)
     from swmctl.data.saqa.dataset import read_meta
 
-    read_meta(saqa)  # a bad --saqa fails before the progress bar starts
+    meta = read_meta(saqa)  # a bad --saqa fails before the progress bar starts
+    check_test_split(saqa, meta["rows_by_split"].get("test", 0))
     check_out_folder(out, "world-model run")
+    check_resumable(out)
     apply_threads(cfg.threads)
     console = Console(stderr=True)
     progress = Progress(TextColumn("[bold]train"), BarColumn(), TextColumn("{task.fields[info]}"), TimeElapsedColumn(),
                         TextColumn("ETA"), TimeRemainingColumn(), console=console)
     budget = cfg.max_minutes * 60
-    with progress:
+    with FolderLock(out), progress:  # the lock first: a refusal prints one line, no progress bar
         task = progress.add_task("train", total=budget, info="")
 
         def on_log(r: dict[str, Any]) -> None:
@@ -64,12 +69,12 @@ def run_train(saqa: Path | None, out: Path | None, config: Path | None, base_mod
             frac = max(r["elapsed_s"] / budget, r["step"] / cfg.max_steps)
             progress.update(task, completed=frac * budget, info=info)
 
-        with FolderLock(out), stop_requests() as stop_requested:
+        with stop_requests() as stop_requested:
             last = train(saqa, out, cfg, on_log=on_log, base_model=base_model, lora=lora, should_stop=stop_requested)
     if last.get("budget_spent"):
         Console().print(f"{out} is already trained to step {last['step']} ({last['elapsed_s'] / 60:.1f} min): its "
                         f"budget (max_steps {cfg.max_steps}, max_minutes {cfg.max_minutes:g}) is spent; nothing to do. "
-                        "Raise --max-steps / --max-minutes to train on.")
+                        "Raise --max-steps / --max-minutes to train on.", soft_wrap=True)
         return
     if stop_requested():
         Console().print(f"interrupted at step {last.get('step')}: checkpoint saved in {out}/last; "
@@ -77,6 +82,16 @@ def run_train(saqa: Path | None, out: Path | None, config: Path | None, base_mod
         raise SystemExit(130)
     Console().print(f"trained to step {last.get('step')} in {last.get('elapsed_s', 0):.0f} s; "
                     f"checkpoints in {out}/best and {out}/last")
+
+
+def check_resumable(out: Path) -> None:
+    """A run folder to resume: its state and last/ checkpoint read cleanly (before anything is written)."""
+    from swmctl.model.run_state import load_run_state
+
+    state = Path(out) / "trainer_state.pt"
+    if (Path(out) / "last").is_dir() and state.is_file():
+        load_run_state(state)
+        check_checkpoint(Path(out) / "last")
 
 
 def check_budget_options(max_minutes: float | None, max_steps: int | None, seed: int | None) -> None:
@@ -109,7 +124,15 @@ def run_eval_only(model: Path | None, saqa: Path | None, json_out: bool) -> None
 
     if saqa is None:
         raise SwmctlError("--eval-only needs --saqa SAQA_DIR")
-    reports = eval_only(resolve_checkpoint(model), saqa)
+    from swmctl.data.saqa.dataset import read_meta
+    from swmctl.model.checkpoint import check_checkpoint
+
+    ckpt = resolve_checkpoint(model)
+    world = check_checkpoint(ckpt)["world"]
+    other = sorted({c["env"] for c in read_meta(saqa)["collections"]} - {world})
+    if other:
+        raise SwmctlError(f"{ckpt} is a {world} model and {saqa} holds {', '.join(other)} questions")
+    reports = eval_only(ckpt, saqa)
     if json_out:
         print(json.dumps({k: v.to_dict() for k, v in reports.items()}, indent=2))
         return

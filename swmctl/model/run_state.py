@@ -21,14 +21,12 @@ from swmctl.errors import SwmctlError
 
 
 def load_run_state(path: Path) -> dict[str, Any]:
-    import pickle
-
     import torch
 
     hint = f"; remove {path.parent} (or use another --out) to start afresh"
     try:
         st = torch.load(path, weights_only=True)
-    except (RuntimeError, OSError, EOFError, ValueError, pickle.UnpicklingError, AttributeError) as e:
+    except Exception as e:  # noqa: BLE001 - torch's unpickler raises many kinds (KeyError, EOFError, ...) for bad bytes
         msg = (str(e).strip().splitlines() or [""])[0][:160]
         raise SwmctlError(f"cannot read the run state {path} ({type(e).__name__}: {msg}){hint}") from None
     if not isinstance(st, dict):

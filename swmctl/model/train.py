@@ -32,7 +32,7 @@ from swmctl.model.swm import SemanticWorldModel
 from swmctl.data.saqa.checks import check_test_split
 from swmctl.model.run_state import CheckpointClock, load_run_state, restore_optimizer
 from swmctl.utils.io import atomic_path, read_yaml_mapping
-from swmctl.utils.schema import load_dataclass
+from swmctl.utils.schema import load_dataclass, with_context
 
 # Per-world facts the model needs: the camera frame size and the action bounds.
 WORLD_IO = {
@@ -64,8 +64,9 @@ class TrainConfig:
     def from_yaml(cls, path: str | os.PathLike | None, overrides: dict[str, Any] | None = None) -> "TrainConfig":
         data: dict[str, Any] = read_yaml_mapping(path) if path is not None else {}
         data.update({k: v for k, v in (overrides or {}).items() if v is not None})
-        cfg = load_dataclass(cls, data, f"train config {path}" if path is not None else "train options")
-        cfg.check()
+        where = f"train config {path}" if path is not None else "train options"
+        cfg = load_dataclass(cls, data, where)
+        with_context(cfg.check, where)
         return cfg
 
     def check(self) -> None:

@@ -150,7 +150,7 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
                    disable=not progress)
     succ = {"n": 0, "k": 0}
     t0 = time.perf_counter()
-    with bar:
+    with FolderLock(out), bar:  # the lock first: a refusal prints one line, no progress bar
         tid = bar.add_task("eval", total=len(seed_list), info="")
 
         def on_episode(rec: dict[str, Any], done: int, total: int) -> None:
@@ -159,8 +159,7 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
             bar.update(tid, completed=done, info=f"success {succ['k']}/{succ['n']}  "
                        f"{(time.perf_counter() - t0) / succ['n']:.1f} s/episode")
 
-        with FolderLock(out):
-            info = evaluate(cfg, out, workers=workers, videos=videos, on_episode=on_episode)
+        info = evaluate(cfg, out, workers=workers, videos=videos, on_episode=on_episode)
     if json_out:
         print(json.dumps(info["aggregated"]))
     else:

@@ -16,7 +16,7 @@ from typing import Any, Mapping
 
 from swmctl.errors import SwmctlError
 from swmctl.utils.io import read_yaml_mapping
-from swmctl.utils.schema import load_dataclass
+from swmctl.utils.schema import load_dataclass, with_context
 
 
 @dataclass(frozen=True)
@@ -159,7 +159,7 @@ class PolicyTrainConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "PolicyTrainConfig":
         cfg = load_dataclass(cls, data, "policy train config")
-        cfg.check()
+        with_context(cfg.check, "policy train config")
         return cfg
 
     def check(self) -> None:

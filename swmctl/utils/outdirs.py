@@ -42,6 +42,10 @@ def folder_kinds(path: str | os.PathLike) -> dict[str, str]:
     return found
 
 
+def _a(noun: str) -> str:
+    return f"{'an' if noun[0] in 'aeiou' else 'a'} {noun}"
+
+
 def _check_parents(p: Path, option: str) -> None:
     for parent in p.parents:
         if parent.exists():
@@ -58,7 +62,7 @@ def check_out_folder(path: str | os.PathLike, kind: str, option: str = "--out") 
     _check_parents(p, option)
     for other, marker in folder_kinds(p).items():
         if other != kind:
-            raise SwmctlError(f"{option} {p} holds a {other} (it has {marker}); a {kind} goes into a new folder "
+            raise SwmctlError(f"{option} {p} holds {_a(other)} (it has {marker}); {_a(kind)} goes into a new folder "
                               "or one of its own kind: use another folder")
     return p
 
@@ -75,7 +79,7 @@ def check_out_file(path: str | os.PathLike, suffix: str, magic: bytes, option: s
     kinds = folder_kinds(p.parent)
     if kinds:
         kind, marker = next(iter(kinds.items()))
-        raise SwmctlError(f"{option} {p} is inside a {kind} (it has {marker}); write it elsewhere")
+        raise SwmctlError(f"{option} {p} is inside {_a(kind)} (it has {marker}); write it elsewhere")
     if p.exists():
         with open(p, "rb") as f:
             head = f.read(len(magic))

@@ -136,3 +136,12 @@ def init_defaults(cls: type) -> dict[str, Any]:
     sig = inspect.signature(cls.__init__)
     return {n: p.default for n, p in sig.parameters.items()
             if p.default is not inspect.Parameter.empty and p.kind is p.POSITIONAL_OR_KEYWORD}
+
+
+def with_context(check: Any, where: str) -> None:
+    """Run ``check()``; its one-line error gains ``where`` (the file) in front, once."""
+    try:
+        check()
+    except SwmctlError as e:
+        msg = str(e)
+        raise SwmctlError(msg if msg.startswith(where) else f"{where}: {msg}") from None

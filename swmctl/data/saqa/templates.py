@@ -137,6 +137,10 @@ def load_templates(directory: Path, families: dict[str, Family]) -> dict[str, tu
             if name in out:
                 raise SwmctlError(f"{p}: family {name!r} is defined twice")
             out[name] = tpls
+    missing = sorted({f.world for n, f in families.items() if n not in out})
+    if missing:
+        raise SwmctlError(f"{directory} has no question templates for world(s) {', '.join(missing)} "
+                          f"(expected {', '.join(w + '.yaml' for w in missing)})")
     return out
 
 
