@@ -26,7 +26,8 @@ def read_json(path: Path, what: str) -> Any:
         raise SwmctlError(f"corrupt {what} {path}: {e}") from None
 
 
-def _field(where: str, obj: dict[str, Any], key: str, tp: type | tuple[type, ...], name: str) -> Any:
+def require_field(where: str, obj: dict[str, Any], key: str, tp: type | tuple[type, ...], name: str) -> Any:
+    """``obj[key]`` if present and of type ``tp`` (``name`` describes it in the error), else one line."""
     if key not in obj:
         raise SwmctlError(f"{where}: field {key!r} is missing")
     v = obj[key]
@@ -35,25 +36,29 @@ def _field(where: str, obj: dict[str, Any], key: str, tp: type | tuple[type, ...
     return v
 
 
+def check_format(obj: Any, where: str, what: str, format_name: str) -> None:
+    """``obj`` is a JSON object whose ``format`` field is ``format_name``, else one line."""
+    if not isinstance(obj, dict):
+        raise SwmctlError(f"{where} is not {what} (a JSON object expected, got {type(obj).__name__})")
+    if obj.get("format") != format_name:
+        raise SwmctlError(f"{where} is not {what} (field 'format' is {obj.get('format')!r})")
+
+
 def check_manifest(manifest: Any, mpath: str | os.PathLike) -> dict[str, Any]:
     """``manifest`` if it has the layout ``swmctl collect`` writes, else one line naming the field."""
     where = str(mpath)
-    if not isinstance(manifest, dict):
-        raise SwmctlError(f"{where} is not a swmctl trajectory manifest (a JSON object expected, "
-                          f"got {type(manifest).__name__})")
-    if manifest.get("format") != FORMAT_NAME:
-        raise SwmctlError(f"{where} is not a swmctl trajectory manifest (field 'format' is {manifest.get('format')!r})")
-    cfg = _field(where, manifest, "config", dict, "a mapping")
-    _field(f"{where}: config", cfg, "env", str, "a world name")  # which worlds exist: the consumer says
-    for k, shard in enumerate(_field(where, manifest, "shards", list, "a list")):
+    check_format(manifest, where, "a swmctl trajectory manifest", FORMAT_NAME)
+    cfg = require_field(where, manifest, "config", dict, "a mapping")
+    require_field(f"{where}: config", cfg, "env", str, "a world name")  # which worlds exist: the consumer says
+    for k, shard in enumerate(require_field(where, manifest, "shards", list, "a list")):
         at = f"{where}: shards[{k}]"
         if not isinstance(shard, dict):
             raise SwmctlError(f"{at} must be a mapping")
-        _field(at, shard, "file", str, "a file name")
-        seeds = _field(at, shard, "seeds", list, "a list of seeds")
+        require_field(at, shard, "file", str, "a file name")
+        seeds = require_field(at, shard, "seeds", list, "a list of seeds")
         if not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
             raise SwmctlError(f"{at}: field 'seeds' must hold integers")
-    for seed, e in _field(where, manifest, "episodes", dict, "a mapping").items():
+    for seed, e in require_field(where, manifest, "episodes", dict, "a mapping").items():
         at = f"{where}: episodes[{seed!r}]"
         try:
             int(seed)
@@ -61,13 +66,13 @@ def check_manifest(manifest: Any, mpath: str | os.PathLike) -> dict[str, Any]:
             raise SwmctlError(f"{where}: episode key {seed!r} is not a seed") from None
         if not isinstance(e, dict):
             raise SwmctlError(f"{at} must be a mapping")
-        f = _field(at, e, "file", str, "a file name")
+        f = require_field(at, e, "file", str, "a file name")
         if Path(f).is_absolute() or ".." in Path(f).parts:
             raise SwmctlError(f"{at}: field 'file' must be a name inside the collection, got {f!r}")
-        _field(at, e, "demo", str, "a group name")
-        if _field(at, e, "num_steps", int, "an integer") < 0:
+        require_field(at, e, "demo", str, "a group name")
+        if require_field(at, e, "num_steps", int, "an integer") < 0:
             raise SwmctlError(f"{at}: field 'num_steps' must be >= 0")
-        _field(at, e, "success", bool, "true or false")
+        require_field(at, e, "success", bool, "true or false")
     return manifest
 
 

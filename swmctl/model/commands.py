@@ -90,8 +90,10 @@ def check_resumable(out: Path) -> None:
 
     state = Path(out) / "trainer_state.pt"
     if (Path(out) / "last").is_dir() and state.is_file():
-        load_run_state(state)
+        st = load_run_state(state)
         check_checkpoint(Path(out) / "last")
+        Console(stderr=True).print(f"resuming {out} from step {st['step']} ({st['elapsed'] / 60:.1f} min trained)",
+                                   highlight=False, soft_wrap=True)
 
 
 def check_budget_options(max_minutes: float | None, max_steps: int | None, seed: int | None) -> None:

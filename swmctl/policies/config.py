@@ -142,7 +142,7 @@ class PolicyTrainConfig:
     eval_every: int = 200  # steps between held-out evaluations and checkpoints
     seed: int = 0
     device: str = "cpu"  # cpu | cuda | auto
-    # CPU threads for torch (0: leave torch's default). On a shared 2-core machine 1 is much
+    # CPU threads for torch (0: swmctl.utils.threads chooses from the load). On a shared 2-core machine 1 is much
     # faster than 2: with another busy process, every small op waits for a descheduled thread
     # (measured 128 vs 6 windows/s).
     threads: int = 0

@@ -41,6 +41,7 @@ from swmctl.policies.normalize import MinMaxNormalizer, PolicyNormalization
 from swmctl.policies.windows import EpisodeKey, PolicyData, load_policy_data, select_episodes, split_episodes
 from swmctl.utils.io import atomic_path, write_json_atomic
 from swmctl.utils.signals import stop_requests
+from swmctl.utils.threads import apply_threads
 
 ONLINE = "online.safetensors"
 STATE = "trainer_state.pt"
@@ -272,8 +273,7 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
     if resuming and not resume:
         raise SwmctlError(f"{out} already holds a policy run (last/); resume it or choose another --out")
     device = resolve_device(cfg.device)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    apply_threads(cfg.threads)  # 0: swmctl.utils.threads chooses (1 thread when another process is busy)
 
     plan = _plan_run(dirs, task, cfg, last_dir if resuming else None)
     pcfg, train_keys, val_keys = plan.config, plan.train_keys, plan.val_keys

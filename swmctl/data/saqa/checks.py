@@ -9,6 +9,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from swmctl.data.manifest import check_format, require_field
 from swmctl.errors import SwmctlError
 
 
@@ -44,46 +45,33 @@ def check_finite_states(states: dict[str, np.ndarray], where: str) -> None:
             raise SwmctlError(f"{where}: state {k!r} holds NaN or infinite values (first at step {bad})")
 
 
-def _require(where: str, meta: dict[str, Any], key: str, tp: type | tuple[type, ...], name: str) -> Any:
-    if key not in meta:
-        raise SwmctlError(f"{where}: field {key!r} is missing")
-    v = meta[key]
-    if not isinstance(v, tp) or (isinstance(v, bool) and tp is int):
-        raise SwmctlError(f"{where}: field {key!r} must be {name}, got {v!r}"[:300])
-    return v
-
-
 def check_meta(meta: Any, mpath: str | os.PathLike, format_name: str) -> dict[str, Any]:
     """``meta`` if it has the layout make-saqa writes (the fields readers use), else one line."""
     from swmctl.envs import WORLD_MODULES
 
     where = str(mpath)
-    if not isinstance(meta, dict):
-        raise SwmctlError(f"{where} is not a SAQA dataset description (a JSON object expected, got "
-                          f"{type(meta).__name__})")
-    if meta.get("format") != format_name:
-        raise SwmctlError(f"{where} is not a SAQA dataset description (field 'format' is {meta.get('format')!r})")
-    cols = _require(where, meta, "collections", list, "a list")
+    check_format(meta, where, "a SAQA dataset description", format_name)
+    cols = require_field(where, meta, "collections", list, "a list")
     if not cols:
         raise SwmctlError(f"{where}: field 'collections' is empty")
     for k, c in enumerate(cols):
         at = f"{where}: collections[{k}]"
         if not isinstance(c, dict):
             raise SwmctlError(f"{at} must be a mapping")
-        _require(at, c, "path", str, "a folder")
-        env = _require(at, c, "env", str, "a world name")
+        require_field(at, c, "path", str, "a folder")
+        env = require_field(at, c, "env", str, "a world name")
         if env not in WORLD_MODULES:
             raise SwmctlError(f"{at}: field 'env' names an unknown world {env!r}")
-        _require(at, c, "ood", bool, "true or false")
+        require_field(at, c, "ood", bool, "true or false")
     for key in ("rows", "episodes"):
-        if _require(where, meta, key, int, "an integer") < 0:
+        if require_field(where, meta, key, int, "an integer") < 0:
             raise SwmctlError(f"{where}: field {key!r} must be >= 0")
-    by_split = _require(where, meta, "rows_by_split", dict, "a mapping")
+    by_split = require_field(where, meta, "rows_by_split", dict, "a mapping")
     for s, n in by_split.items():
         if not isinstance(n, int) or isinstance(n, bool) or n < 0:
             raise SwmctlError(f"{where}: rows_by_split[{s!r}] must be an integer >= 0, got {n!r}")
-    _require(where, meta, "parquet", str, "a file name")
-    _require(where, meta, "options", dict, "a mapping")
+    require_field(where, meta, "parquet", str, "a file name")
+    require_field(where, meta, "options", dict, "a mapping")
     return meta
 
 
