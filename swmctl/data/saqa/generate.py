@@ -291,7 +291,7 @@ def make_saqa(data_dirs: Sequence[str | Path], out: str | Path, opts: SaqaOption
     check_out_folder(out, "SAQA dataset")
     templates = get_templates(templates_dir)
     collections = [_open_collection(p) for p in paths]
-    check_collections(collections, rule)  # one world; --test-seeds naming some episode
+    check_collections(collections, rule)  # --test-seeds must name some episode
     total_eps = sum(len(s) for s, _, _ in collections)
     if on_start is not None:
         on_start(total_eps)
