@@ -53,13 +53,18 @@ def run_train(saqa: Path | None, out: Path | None, config: Path | None, base_mod
     meta = read_meta(saqa)  # a bad --saqa fails before the progress bar starts
     check_test_split(saqa, meta["rows_by_split"].get("test", 0))
     check_out_folder(out, "world-model run")
-    check_resumable(out)
-    apply_threads(cfg.threads)
+    lock = FolderLock(out).acquire()  # before reading the run's state: another train may be writing it
+    try:
+        check_resumable(out)
+        apply_threads(cfg.threads)
+    except BaseException:
+        lock.release()
+        raise
     console = Console(stderr=True)
     progress = Progress(TextColumn("[bold]train"), BarColumn(), TextColumn("{task.fields[info]}"), TimeElapsedColumn(),
                         TextColumn("ETA"), TimeRemainingColumn(), console=console)
     budget = cfg.max_minutes * 60
-    with FolderLock(out), progress:  # the lock first: a refusal prints one line, no progress bar
+    with lock, progress:  # released when training ends
         task = progress.add_task("train", total=budget, info="")
 
         def on_log(r: dict[str, Any]) -> None:

@@ -63,7 +63,8 @@ class FolderLock:
         self._created = False
 
     def acquire(self) -> "FolderLock":
-        if not _main_process():
+        """Take the lock (again: a no-op while held); a folder held by a live process raises one line."""
+        if not _main_process() or self._fd is not None:
             return self
         self._created = not self.folder.exists()
         self.folder.mkdir(parents=True, exist_ok=True)
