@@ -13,6 +13,7 @@ from typing import Optional
 import typer
 from typer._click.exceptions import ClickException  # typer vendors click; its own classes are raised
 from rich.console import Console
+from rich.markup import escape
 
 from swmctl.errors import SwmctlError
 
@@ -64,8 +65,9 @@ def collect(
     with --noise-scale action noise, replanning every 4 actions as the planners do).
     """
     from swmctl.data.collect import collect as run_collect
-    from swmctl.data.collect import prepare_config
+    from swmctl.data.collect_checks import check_collect_request
     from swmctl.envs import CollectConfig
+    from swmctl.utils.lock import FolderLock
     from swmctl.utils.progress import collect_progress
     from swmctl.utils.seeds import parse_seed_spec
 
@@ -76,8 +78,8 @@ def collect(
                         random_prob=random_prob, max_steps=max_steps, branches=branches or 0,
                         branch_every=branch_every, branch_horizon=branch_horizon,
                         policy_run=None if policy_run is None else str(policy_run))
-    prepare_config(cfg)  # fail on bad input before the progress bar starts
-    with collect_progress(len(seed_list)) as on_episode:
+    check_collect_request(cfg, out)  # fail on bad input before the progress bar starts
+    with FolderLock(out), collect_progress(len(seed_list)) as on_episode:
         report = run_collect(cfg, seed_list, out, workers=workers, episodes_per_shard=episodes_per_shard,
                              on_episode=on_episode)
     out_console = Console()
@@ -298,7 +300,7 @@ def main() -> None:
     try:
         app(standalone_mode=False)
     except SwmctlError as e:
-        console.print(f"[red]error:[/red] {e}", highlight=False, soft_wrap=True)
+        console.print(f"[red]error:[/red] {escape(str(e))}", highlight=False, soft_wrap=True)
         sys.exit(2)
     except typer.Exit as e:
         sys.exit(e.exit_code)
@@ -308,8 +310,11 @@ def main() -> None:
     except KeyboardInterrupt:
         console.print("interrupted")
         sys.exit(130)
-    except ClickException as e:  # usage errors arrive here in non-standalone mode
-        e.show()
+    except ClickException as e:  # usage errors arrive here in non-standalone mode: one line too
+        ctx = getattr(e, "ctx", None)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        console.print(f"[red]error:[/red] {escape(' '.join(e.format_message().split()) + hint)}", highlight=False,
+                      soft_wrap=True)
         sys.exit(e.exit_code)
 
 
