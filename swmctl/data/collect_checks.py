@@ -20,8 +20,10 @@ def check_collect_options(cfg: CollectConfig) -> None:
     validate.optional(validate.number, "--noise-scale", cfg.noise_scale, lo=0)
     validate.optional(validate.fraction, "--random-prob", cfg.random_prob)
     if cfg.policy not in NOISY_POLICIES:
-        given = [o for o, v in (("--noise-scale", cfg.noise_scale), ("--random-prob", cfg.random_prob)) if v is not None
-                 and not (o == "--noise-scale" and cfg.policy in NOISE_ONLY_POLICIES)]
+        # 0 is what a world's check_config fills in for these policies (a config it returns
+        # must pass again, e.g. when a library user hands it to collect())
+        given = [o for o, v in (("--noise-scale", cfg.noise_scale), ("--random-prob", cfg.random_prob))
+                 if v is not None and v != 0 and not (o == "--noise-scale" and cfg.policy in NOISE_ONLY_POLICIES)]
         if given:
             raise SwmctlError(f"{' and '.join(given)} appl{'y' if len(given) > 1 else 'ies'} to --policy "
                               f"{' / '.join(NOISY_POLICIES)} only, not {cfg.policy!r}")
