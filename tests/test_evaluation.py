@@ -179,12 +179,14 @@ def test_ogbench_stacking_runs_two_subgoals_in_the_closed_loop(tmp_path):
     assert rec["steps"] == 8 and rec["plans"] == 2 and rec["subgoal_reached"] in (0, 1)
 
 
-def test_bench_speed_times_both_planners_and_batched_equals_naive(tiny_model):
+def test_bench_speed_times_the_planners_and_batched_equals_naive(tiny_model):
     from swmctl.planning.bench import bench_speed
 
     m = SemanticWorldModel.load(tiny_model)
     res = bench_speed(m, "langtable", "reach_blue_cube", repeats=1)
-    assert set(res["planners"]) == {"mppi", "gradient"}
+    assert set(res["planners"]) == {"mppi", "gradient", "avd"}
+    assert res["planners"]["avd"]["settings"] == {"iterations": 10, "samples": 16}
+    assert res["planners"]["avd"]["median_s"] > 0
     assert res["planners"]["mppi"]["model_calls"] == 10  # image encoding + 8 iterations + final mean
     assert res["planners"]["gradient"]["model_calls"] == 13  # encoding + proposal + 10 steps + last step
     sc = res["scoring"]
