@@ -22,7 +22,7 @@ from swmctl.avd.model import AVDModel, to_uint8, to_unit
 from swmctl.errors import SwmctlError
 from swmctl.policies.config import world_spec
 from swmctl.policies.train import (LOG, SPLIT, STATE, VAL_SEED_OFFSET, _keys_json, _ProgressBar, _stop_requests,
-                                   lr_factor, resolve_device, val_indices)
+                                   lr_factor, open_run_folder, val_indices)
 from swmctl.policies.windows import resumed_split, split_episodes
 from swmctl.utils.io import atomic_path, write_json_atomic
 
@@ -61,14 +61,7 @@ def train_avd(data_dirs: Sequence[str | os.PathLike], out_dir: str | os.PathLike
     """Train (or continue, when ``out_dir/last`` holds a run) an AVD model on every episode of ``data_dirs``."""
     cfg = config if isinstance(config, AVDTrainConfig) else AVDTrainConfig.from_dict(dict(config or {}))
     dirs = [str(Path(d)) for d in data_dirs]
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise SwmctlError(f"--out {out} exists and is not a folder")
-    last_dir = out / "last"
-    resuming = (last_dir / STATE).is_file()
-    device = resolve_device(cfg.device)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    out, last_dir, resuming, device = open_run_folder(out_dir, cfg.device, cfg.threads)
     world, keys = all_episodes(dirs)
     spec = world_spec(world)
     if resuming:

@@ -236,8 +236,6 @@ def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
             on_episode(rec, len(done), len(cfg.seeds))
 
     workers = max(1, min(int(workers), len(jobs) or 1))
-    import torch
-
     # never more threads than asked for (OMP_NUM_THREADS): two torch thread pools fighting over
     # the same cores run many times slower than one thread each
     threads = choose_threads(workers=workers)

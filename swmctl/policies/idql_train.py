@@ -32,7 +32,7 @@ from swmctl.policies.idql import IDQLConfig, IDQLPolicy, expectile_loss, polyak_
 from swmctl.policies.idql_data import Transitions, build_transitions, world_episodes
 from swmctl.policies.normalize import MinMaxNormalizer, PolicyNormalization
 from swmctl.policies.train import (LOG, ONLINE, SPLIT, STATE, _keys_json, _ProgressBar, _stop_requests,
-                                   held_out_loss, lr_factor, make_batch, resolve_device, val_indices)
+                                   held_out_loss, lr_factor, make_batch, open_run_folder, val_indices)
 from swmctl.policies.windows import PolicyData, load_policy_data, resumed_split, split_episodes
 from swmctl.utils.io import atomic_path, write_json_atomic
 
@@ -128,14 +128,7 @@ def train_idql(data_dirs: Sequence[str | os.PathLike], task: str, out_dir: str |
     if not task:
         raise SwmctlError("a task is required: IDQL's rewards are one task's success")
     dirs = [str(Path(d)) for d in data_dirs]
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise SwmctlError(f"--out {out} exists and is not a folder")
-    last_dir = out / "last"
-    resuming = (last_dir / STATE).is_file()
-    device = resolve_device(cfg.device)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    out, last_dir, resuming, device = open_run_folder(out_dir, cfg.device, cfg.threads)
     world, keys, steps = world_episodes(dirs, task)
     spec = world_spec(world)
     saved: IDQLPolicy | None = None

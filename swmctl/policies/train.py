@@ -60,6 +60,20 @@ def lr_factor(cfg: PolicyTrainConfig, step: int, elapsed_s: float) -> float:
     return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * t))
 
 
+def open_run_folder(out_dir: str | "os.PathLike", device: str, threads: int) -> tuple[Path, Path, bool, torch.device]:
+    """The common start of every trainer of this package (base policy, IDQL, AVD): the run folder
+    checked, whether ``last/`` holds a run to resume, the device, and the torch thread count
+    (0: :mod:`swmctl.utils.threads` chooses, 1 thread when another process is busy)."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise SwmctlError(f"--out {out} exists and is not a folder")
+    last_dir = out / "last"
+    resuming = (last_dir / STATE).is_file()
+    dev = resolve_device(device)
+    apply_threads(threads)
+    return out, last_dir, resuming, dev
+
+
 def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -265,15 +279,9 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
     cfg = PolicyTrainConfig.from_dict({**base, **{k: v for k, v in
                                                  {"max_minutes": max_minutes, "max_steps": max_steps,
                                                   "seed": seed}.items() if v is not None}})
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise SwmctlError(f"--out {out} exists and is not a folder")
-    last_dir = out / "last"
-    resuming = (last_dir / STATE).is_file()
+    out, last_dir, resuming, device = open_run_folder(out_dir, cfg.device, cfg.threads)
     if resuming and not resume:
         raise SwmctlError(f"{out} already holds a policy run (last/); resume it or choose another --out")
-    device = resolve_device(cfg.device)
-    apply_threads(cfg.threads)  # 0: swmctl.utils.threads chooses (1 thread when another process is busy)
 
     plan = _plan_run(dirs, task, cfg, last_dir if resuming else None)
     pcfg, train_keys, val_keys = plan.config, plan.train_keys, plan.val_keys
