@@ -321,7 +321,17 @@ def cases(fx: Path) -> list[Case]:
                                        "--max-steps", "5", "--random-prob", v, "--out", "o"]))
     for v in ["", "5-1", "a", "-3", "1-", "0-99999999"]:
         add(Case("collect", "seeds", ["collect", "--policy", "play", "--seeds", v, "--max-steps", "5", "--out", "o"]))
+    for opt in ("--branches", "--branch-every", "--branch-horizon"):  # counterfactual branches
+        for v in ["0", "-1", "x", "1.5"]:
+            with_k = [] if opt == "--branches" else ["--branches", "4"]
+            add(Case("collect", "number", [*base, *with_k, opt, v, "--out", "o"]))
+    for extra in (["--policy", "diffusion", "--task", "reach_blue_cube"],
+                  ["--policy", "diffusion", "--task", "reach_blue_cube", "--policy-run", "nonexistent"],
+                  ["--policy", "diffusion", "--task", "reach_blue_cube", "--policy-run", "run"]):
+        add(Case("collect", "base-policy run", ["collect", *extra, "--seeds", "0", "--max-steps", "5", "--out", "o"],
+                 lambda d: copy(fx, "run", d)))
     for extra in (["--policy", "random", "--noise-scale", "0.01"], ["--policy", "play", "--random-prob", "0.2"],
+                  ["--policy", "random", "--policy-run", "run"],
                   ["--policy", "random", "--noise-scale", "0.01", "--random-prob", "0.1"],
                   ["--env", "ogbench", "--policy", "play", "--noise-scale", "0.1"]):
         add(Case("collect", "option does not apply", ["collect", *extra, "--seeds", "0", "--max-steps", "5", "--out", "o"]))

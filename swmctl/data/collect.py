@@ -158,9 +158,11 @@ def prepare_config(cfg: CollectConfig) -> CollectConfig:
     missing run is a one-line error before any work, not a crash in a worker)."""
     cfg = get_world(cfg.env).check_config(cfg)
     if cfg.policy_run:
-        from swmctl.policies.proposer import resolve_policy_checkpoint
+        from swmctl.policies.proposer import load_proposer
 
-        resolve_policy_checkpoint(cfg.policy_run)
+        # loaded once here so that a folder that is not a base policy of this world fails in one
+        # line now; the workers load their own copies
+        load_proposer(cfg.policy_run, cfg.env, cfg.branch_horizon)
         cfg = replace(cfg, policy_run=os.path.realpath(cfg.policy_run))
     return cfg
 
