@@ -22,10 +22,10 @@ from swmctl.errors import SwmctlError
 from swmctl.planning.base import PlanResult, register
 from swmctl.planning.mppi import MPPIPlanner
 from swmctl.planning.spec import Subgoal
-from swmctl.planning.value import Scorer, ValueFunction
+from swmctl.planning.value import Scorer, SubgoalValue, ValueFunction
 
 
-class AVDValue:
+class AVDValue(SubgoalValue):
     """The value MPPI calls: (N, T, A) raw chunks -> (N,)."""
 
     def __init__(self, avd: Any, model: Scorer, image: np.ndarray, subgoal: Subgoal, horizon: int, seed: int) -> None:
@@ -33,15 +33,8 @@ class AVDValue:
             raise SwmctlError("the avd planner needs the current frame (a ValueFunction built with an image)")
         if horizon != avd.config.chunk:
             raise SwmctlError(f"the AVD model predicts after {avd.config.chunk} actions, the planner plans {horizon}")
-        self.avd, self.model, self.image, self.subgoal = avd, model, image, subgoal
-        self.horizon, self.seed = int(horizon), int(seed)
-        stats = model.action_stats
-        self.low = torch.tensor(stats.low, dtype=torch.float32)
-        self.high = torch.tensor(stats.high, dtype=torch.float32)
-        self.action_dim = len(stats.low)
-        self._desired = torch.from_numpy(subgoal.desired)
-        self._weights = torch.from_numpy(subgoal.weights)
-        self.calls = 0
+        super().__init__(model, subgoal, horizon)
+        self.avd, self.image, self.seed = avd, image, int(seed)
         self.last_frames: np.ndarray | None = None  # camera-size predictions of the last call
 
     @property
@@ -59,15 +52,11 @@ class AVDValue:
         return float((torch.where(self._desired, p, 1.0 - p) * self._weights).sum())
 
     def __call__(self, actions: torch.Tensor) -> torch.Tensor:
-        if actions.ndim != 3 or actions.shape[1:] != (self.horizon, self.action_dim):
-            raise SwmctlError(f"candidates must have shape (N, {self.horizon}, {self.action_dim}), got {tuple(actions.shape)}")
+        self.check_candidates(actions)
         self.calls += 1
         self.last_frames = self.predict(actions)
         with torch.no_grad():
             return torch.tensor([self.frame_value(f) for f in self.last_frames])
-
-    def clamp(self, actions: torch.Tensor) -> torch.Tensor:
-        return torch.max(torch.min(actions, self.high), self.low)
 
 
 @register("avd")

@@ -44,20 +44,12 @@ def prefix_lengths(horizon: int, subchunk: int) -> list[int]:
     return out
 
 
-class ValueFunction:
-    """V^{T,c} of one subgoal at one image; differentiable w.r.t. the candidate actions."""
+class SubgoalValue:
+    """What every planning value shares: a subgoal's desired answers and weights, the model's action
+    bounds, the check of a candidate batch's shape, clamping, and a count of model calls."""
 
-    def __init__(self, model: Scorer, image: np.ndarray, subgoal: Subgoal, horizon: int = 16,
-                 subchunk: int = 8, features: torch.Tensor | None = None) -> None:
-        """``features`` from ``model.encode_image(image)`` skip encoding the image again."""
-        self.model, self.subgoal = model, subgoal
-        self.image = image  # the current frame, for planners that predict frames from it (avd)
-        self.horizon, self.subchunk = int(horizon), int(subchunk)
-        self.prefixes = prefix_lengths(self.horizon, self.subchunk)
-        if features is None:
-            with torch.no_grad():
-                features = model.encode_image(image)  # once per plan
-        self.features = features
+    def __init__(self, model: Scorer, subgoal: Subgoal, horizon: int) -> None:
+        self.model, self.subgoal, self.horizon = model, subgoal, int(horizon)
         stats = model.action_stats
         self.low = torch.tensor(stats.low, dtype=torch.float32)
         self.high = torch.tensor(stats.high, dtype=torch.float32)
@@ -66,6 +58,31 @@ class ValueFunction:
         self._weights = torch.from_numpy(subgoal.weights)
         self.calls = 0
 
+    def check_candidates(self, actions: torch.Tensor) -> None:
+        if actions.ndim != 3 or actions.shape[1:] != (self.horizon, self.action_dim):
+            raise SwmctlError(f"candidates must have shape (N, {self.horizon}, {self.action_dim}), "
+                              f"got {tuple(actions.shape)}")
+
+    def clamp(self, actions: torch.Tensor) -> torch.Tensor:
+        """Actions clipped to the model's action bounds (the env's)."""
+        return torch.max(torch.min(actions, self.high), self.low)
+
+
+class ValueFunction(SubgoalValue):
+    """V^{T,c} of one subgoal at one image; differentiable w.r.t. the candidate actions."""
+
+    def __init__(self, model: Scorer, image: np.ndarray, subgoal: Subgoal, horizon: int = 16,
+                 subchunk: int = 8, features: torch.Tensor | None = None) -> None:
+        """``features`` from ``model.encode_image(image)`` skip encoding the image again."""
+        super().__init__(model, subgoal, horizon)
+        self.image = image  # the current frame, for planners that predict frames from it (avd)
+        self.subchunk = int(subchunk)
+        self.prefixes = prefix_lengths(self.horizon, self.subchunk)
+        if features is None:
+            with torch.no_grad():
+                features = model.encode_image(image)  # once per plan
+        self.features = features
+
     @property
     def max_value(self) -> float:
         """V when every desired answer has probability 1 (the value's scale)."""
@@ -73,9 +90,7 @@ class ValueFunction:
 
     def desired_probs(self, actions: torch.Tensor) -> torch.Tensor:
         """p(desired answer) for (N, T, A) raw actions: (N, P, Q), one batched model call."""
-        if actions.ndim != 3 or actions.shape[1:] != (self.horizon, self.action_dim):
-            raise SwmctlError(f"candidates must have shape (N, {self.horizon}, {self.action_dim}), "
-                              f"got {tuple(actions.shape)}")
+        self.check_candidates(actions)
         self.calls += 1
         p = self.model.score(None, actions, self.subgoal.questions, self.prefixes, image_features=self.features)
         p = p.to(self._weights.device)  # a GPU model's answers come back to the planner's device
@@ -84,7 +99,3 @@ class ValueFunction:
     def __call__(self, actions: torch.Tensor) -> torch.Tensor:
         """V of each of the (N, T, A) raw candidates: (N,)."""
         return (self.desired_probs(actions) * self._weights).sum(dim=(1, 2))
-
-    def clamp(self, actions: torch.Tensor) -> torch.Tensor:
-        """Actions clipped to the model's action bounds (the env's)."""
-        return torch.max(torch.min(actions, self.high), self.low)
