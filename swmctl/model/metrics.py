@@ -206,6 +206,7 @@ def evaluate_ranking(model: SemanticWorldModel, ds: SaqaDataset, max_groups: int
             gid.append(np.full(len(rows), i + j))
             kinds_all.append(kind_of[rows])
     p, y, g = np.concatenate(p_all), np.concatenate(y_all), np.concatenate(gid)
+    ps = np.concatenate(p_shuf) if shuffle else None
     fam, kinds = np.asarray(fams, dtype=object), np.concatenate(kinds_all)
     rep = RankReport(groups=len(groups), rows=int(len(p)))
     fine, pol = np.isin(kinds, FINE_KINDS), np.isin(kinds, POLICY_KINDS)
@@ -218,8 +219,8 @@ def evaluate_ranking(model: SemanticWorldModel, ds: SaqaDataset, max_groups: int
                 auc_d[f], n_d[f] = a, n
         rep.accuracy[f] = float(((p[sel] >= 0.5) == y[sel]).mean())
         if shuffle:
-            rep.shuffled_accuracy[f] = float(((np.concatenate(p_shuf)[sel] >= 0.5) == y[sel]).mean())
+            rep.shuffled_accuracy[f] = float(((ps[sel] >= 0.5) == y[sel]).mean())
     rep.accuracy["all"] = float(((p >= 0.5) == y).mean())
     if shuffle:
-        rep.shuffled_accuracy["all"] = float(((np.concatenate(p_shuf) >= 0.5) == y).mean())
+        rep.shuffled_accuracy["all"] = float(((ps >= 0.5) == y).mean())
     return rep

@@ -142,43 +142,45 @@ class LangTableWorld:
         push_final = env.task is not None and env.task.subgoals[-1].kind == "push"
         extra = 0
         chunk: list[np.ndarray] = []
-        for step in range(cfg.max_steps):
-            if roller is not None and step % cfg.branch_every == 0:
-                tb = time.perf_counter()
-                a_list, s_list, k_list, n = roller.roll(step, policy, info, branch_rng)
-                b_start += [step] * len(a_list)
-                b_kind += k_list
-                b_act += a_list
-                b_states += s_list
-                b_steps += n
-                b_time += time.perf_counter() - tb
-            if diffusion:
-                if not chunk:
-                    chunk = list(proposer.propose(1, gen)[0][:POLICY_EXECUTE])
-                a = chunk.pop(0) + rng.normal(0.0, cfg.noise_scale, 2)
-            else:
-                a = policy.act(info)
-            a = np.clip(a, -0.03, 0.03).astype(np.float32)
-            obs, _, terminated, truncated, info = env.step(a)
-            if diffusion:
-                proposer.observe(obs, info)
-            actions.append(a)
-            frames.append(obs)
-            states.append(env.state())
-            success = success or bool(info["success"])
-            if success and push_final and cfg.policy in ("expert", "noisy") and not truncated:
-                # go on until the pushed blocks touch (see CONTACT_EXTRA_STEPS)
-                g = env.task.subgoals[-1]
-                xy, names = info["block_xy"], list(env.block_names)
-                touching = np.linalg.norm(xy[names.index(g.block)] - xy[names.index(g.other)]) < TOUCH_DIST
-                if touching or extra >= CONTACT_EXTRA_STEPS:
+        try:
+            for step in range(cfg.max_steps):
+                if roller is not None and step % cfg.branch_every == 0:
+                    tb = time.perf_counter()
+                    a_list, s_list, k_list, n = roller.roll(step, policy, info, branch_rng)
+                    b_start += [step] * len(a_list)
+                    b_kind += k_list
+                    b_act += a_list
+                    b_states += s_list
+                    b_steps += n
+                    b_time += time.perf_counter() - tb
+                if diffusion:
+                    if not chunk:
+                        chunk = list(proposer.propose(1, gen)[0][:POLICY_EXECUTE])
+                    a = chunk.pop(0) + rng.normal(0.0, cfg.noise_scale, 2)
+                else:
+                    a = policy.act(info)
+                a = np.clip(a, -0.03, 0.03).astype(np.float32)
+                obs, _, terminated, truncated, info = env.step(a)
+                if diffusion:
+                    proposer.observe(obs, info)
+                actions.append(a)
+                frames.append(obs)
+                states.append(env.state())
+                success = success or bool(info["success"])
+                if success and push_final and cfg.policy in ("expert", "noisy") and not truncated:
+                    # go on until the pushed blocks touch (see CONTACT_EXTRA_STEPS)
+                    g = env.task.subgoals[-1]
+                    xy, names = info["block_xy"], list(env.block_names)
+                    touching = np.linalg.norm(xy[names.index(g.block)] - xy[names.index(g.other)]) < TOUCH_DIST
+                    if touching or extra >= CONTACT_EXTRA_STEPS:
+                        break
+                    extra += 1
+                    continue
+                if terminated or truncated:
                     break
-                extra += 1
-                continue
-            if terminated or truncated:
-                break
-        if roller is not None:
-            roller.close()
+        finally:  # the shadow pybullet client goes with the episode, also on an error
+            if roller is not None:
+                roller.close()
         ep = Episode(
             seed=seed,
             rgb=np.stack(frames),
