@@ -291,3 +291,21 @@ def test_base_policy_rollouts_with_policy_branches(tmp_path):
     kinds = [ea.branches.kinds[k] for k in ea.branches.kind]
     assert kinds.count("policy") == len(kinds) // 2
     assert np.all(np.abs(ea.branches.actions) <= 0.03 + 1e-7) and np.all(np.abs(ea.actions) <= 0.03 + 1e-7)
+
+
+def test_make_saqa_branch_options_on_the_command_line(branch_saqa, tmp_path):
+    cmd = [sys.executable, "-m", "swmctl", "make-saqa", str(branch_saqa / "c"), "--horizons", "2", "--max-horizon", "8",
+           "--test-seeds", "2", "--no-progress"]
+    r = subprocess.run([*cmd, "--out", str(tmp_path / "nb"), "--no-branches"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert (SaqaDataset(tmp_path / "nb", "all").branch_ids < 0).all()
+    r = subprocess.run([*cmd, "--out", str(tmp_path / "one"), "--branch-horizons", "1"], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    one = SaqaDataset(tmp_path / "one", "all")
+    full = TrajectoryStore(branch_saqa / "c").branches(0).horizon
+    assert set(one.horizons[one.branch_ids >= 0].tolist()) == {full}  # only the full chunk
+    r = subprocess.run([*cmd, "--out", str(tmp_path / "bad"), "--branch-horizons", "0"], capture_output=True, text=True,
+                       timeout=300)
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "--branch-horizons must be >= 1" in lines[0]
