@@ -35,13 +35,16 @@ console = Console(stderr=True)
 def collect(
     env: str = typer.Option("langtable", help="World: langtable | ogbench."),
     seeds: str = typer.Option("0-9", help="Episode seeds: ranges and lists, e.g. '0-300' or '0-9,20,30-35'."),
-    policy: str = typer.Option("expert", help="expert (scripted oracle) | random (uniform actions) | noisy "
-                               "(oracle with noise) | play (scripted play) | mix (OGBench: noisy expert on "
-                               "even seeds, play on odd, the paper's suboptimal data)."),
+    policy: Optional[str] = typer.Option(None, help="play (scripted play over many subgoals; the default, "
+                                         "world-model data) | expert (scripted oracle of --task) | random (uniform "
+                                         "actions) | noisy (oracle with noise) | mix (OGBench: noisy expert on "
+                                         "even seeds, play on odd, the paper's suboptimal data) | diffusion "
+                                         "(--policy-run)."),
     task: Optional[str] = typer.Option(None, help="Task name: LangTable push_red_moon_to_blue_cube, reach_blue_cube, "
                                        "separate_green_star; OGBench reach_red, stack_blue_yellow. Required for "
                                        "expert and noisy."),
-    out: Path = typer.Option(..., help="Collection folder (created; re-running resumes it)."),
+    out: Optional[Path] = typer.Option(None, help="Collection folder (created; re-running resumes it). "
+                                       "Default: data/<env>_<policy>[_<task>][_ood]."),
     workers: int = typer.Option(1, min=1, help="Worker processes."),
     ood: bool = typer.Option(False, "--ood", help="Out-of-distribution variant (LangTable: novel block set; "
                              "OGBench: new background colour)."),
@@ -65,13 +68,16 @@ def collect(
     with --noise-scale action noise, replanning every 4 actions as the planners do).
     """
     from swmctl.data.collect import collect as run_collect
-    from swmctl.data.collect_checks import check_collect_request
+    from swmctl.data.collect_checks import DEFAULT_POLICY, check_collect_request, default_collect_out
     from swmctl.envs import CollectConfig
     from swmctl.utils.lock import FolderLock
     from swmctl.utils.progress import collect_progress
     from swmctl.utils.seeds import parse_seed_spec
 
     seed_list = parse_seed_spec(seeds)
+    policy = policy or DEFAULT_POLICY
+    out_given = out is not None
+    out = out if out_given else default_collect_out(env, policy, task, ood)
     if branches is not None and branches <= 0:
         raise SwmctlError(f"--branches must be >= 1, got {branches}")
     cfg = CollectConfig(env=env, policy=policy, task=task, ood=ood, noise_scale=noise_scale,
@@ -79,6 +85,8 @@ def collect(
                         branch_every=branch_every, branch_horizon=branch_horizon,
                         policy_run=None if policy_run is None else str(policy_run))
     check_collect_request(cfg, out)  # fail on bad input before the progress bar starts
+    if not out_given:
+        console.print(f"collecting {policy} episodes into {out} (the default --out)", highlight=False)
     with FolderLock(out), collect_progress(len(seed_list)) as on_episode:
         report = run_collect(cfg, seed_list, out, workers=workers, episodes_per_shard=episodes_per_shard,
                              on_episode=on_episode)
@@ -189,7 +197,10 @@ def ask(
     questions: Optional[list[str]] = typer.Argument(None, help="One or more yes/no questions about the future."),
     actions: Optional[Path] = typer.Option(None, help="Action sequence (.npy, shape (T, action_dim)); omit to ask "
                                            "about the current image."),
-    model: Optional[Path] = typer.Option(None, help="Trained run folder (its best/ checkpoint) or a checkpoint."),
+    model: Optional[Path] = typer.Option(None, help="Trained run folder (its best/ checkpoint) or a checkpoint "
+                                         "(default: the shipped world model of the image's world)."),
+    world: Optional[str] = typer.Option(None, help="langtable | ogbench: which shipped world model to use without "
+                                        "--model (default: told by the image size, 180x320 or 224x224)."),
     json_out: bool = typer.Option(False, "--json", help="Print JSON for scripts."),
     attention: Optional[Path] = typer.Option(None, help="Also save the named objects' and the robot's attention "
                                              "maps over the image, now and after the actions (PNG)."),
@@ -197,12 +208,13 @@ def ask(
     """Ask the world model yes/no questions about the state after the actions."""
     from swmctl.model.commands import run_ask
 
-    run_ask(image, questions, actions, model, json_out, attention=attention)
+    run_ask(image, questions, actions, model, json_out, attention=attention, world=world)
 
 
 @app.command()
 def plan(
-    model: Optional[Path] = typer.Option(None, help="Trained world-model run folder (its best/ checkpoint)."),
+    model: Optional[Path] = typer.Option(None, help="Trained world-model run folder (its best/ checkpoint; "
+                                         "default: the shipped world model of the task's world)."),
     task: Optional[str] = typer.Option(None, help="Task name, e.g. reach_blue_cube, push_red_moon_to_blue_cube, "
                                        "separate_green_star_from_red_moon_and_blue_cube (spec: templates/tasks/)."),
     image: Optional[Path] = typer.Option(None, help="Current camera image (PNG) at the camera's resolution."),
@@ -231,9 +243,11 @@ def plan(
 @app.command("eval")
 def eval_cmd(
     task: Optional[str] = typer.Option(None, help="Task name (see swmctl plan --help)."),
-    model: Optional[Path] = typer.Option(None, help="World-model run folder (needed to plan)."),
+    model: Optional[Path] = typer.Option(None, help="World-model run folder (default: the shipped world model "
+                                         "of the task's world)."),
     policy: Optional[Path] = typer.Option(None, help="Base-policy run folder: its proposals start the planner "
-                                          "(or act alone with --planner none)."),
+                                          "(or act alone with --planner none). Default when neither --model nor "
+                                          "--policy is given: the task's shipped base policy, if one is shipped."),
     planner: str = typer.Option("mppi", help="mppi | gradient | avd (MPPI on AVD-predicted frames, --avd) | "
                                 "idql (--policy IDQL_RUN acts alone) | none (the base policy alone)."),
     avd: Optional[Path] = typer.Option(None, help="--planner avd: the video-diffusion run ('swmctl train --kind avd')."),

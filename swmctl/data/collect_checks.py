@@ -14,6 +14,19 @@ NOISY_POLICIES = ("noisy", "mix")  # the policies that take --noise-scale / --ra
 NOISE_ONLY_POLICIES = ("diffusion",)  # a base policy with Gaussian action noise: --noise-scale only
 
 
+# Without --policy, collect what trains a world model best for no task in particular: scripted
+# play chains reach and push (LangTable) or pick-and-place (OGBench) subgoals over the whole
+# episode, so blocks move in every episode, unlike random actions, and any block may be the
+# one that moves, unlike one task's expert.
+DEFAULT_POLICY = "play"
+
+
+def default_collect_out(env: str, policy: str, task: str | None, ood: bool) -> Path:
+    """``data/<env>_<policy>[_<task>][_ood]``: the folder ``swmctl collect`` writes without --out."""
+    parts = [env, policy] + ([task] if task else []) + (["ood"] if ood else [])
+    return Path("data") / "_".join(parts)
+
+
 def check_collect_options(cfg: CollectConfig) -> None:
     """Numbers in range and no option that the policy would silently ignore."""
     validate.optional(validate.count, "--max-steps", cfg.max_steps)

@@ -181,13 +181,21 @@ def _print_ranking(console: Console, split: str, rep: Any) -> None:
 
 
 def run_ask(image: Path | None, questions: Sequence[str] | None, actions: Path | None, model: Path | None,
-            json_out: bool, attention: Path | None = None) -> None:
+            json_out: bool, attention: Path | None = None, world: str | None = None) -> None:
     from swmctl.model.swm import SemanticWorldModel
+    from swmctl.pretrained import default_world_model, world_of_image
 
     if image is None or not questions:
-        raise SwmctlError("usage: swmctl ask IMAGE QUESTION [QUESTION ...] [--actions a.npy] --model RUN_DIR")
+        raise SwmctlError("usage: swmctl ask IMAGE QUESTION [QUESTION ...] [--actions a.npy] [--model RUN_DIR]")
+    if world is not None and model is not None:
+        raise SwmctlError("--world picks a shipped world model: give --world or --model, not both")
+    if world is not None and world not in ("langtable", "ogbench"):
+        raise SwmctlError(f"--world must be langtable or ogbench, got {world!r}")
     img = load_image(image)  # cheap checks before loading the model
     acts = load_actions(actions)
+    if model is None:  # the shipped model of the image's world
+        model = default_world_model(world or world_of_image(*img.shape[:2]))
+        Console(stderr=True).print(f"using the shipped world model {model}", highlight=False, soft_wrap=True)
     m = SemanticWorldModel.load(resolve_checkpoint(model))
     if attention is not None and m.backbone != "embedded":  # before any answer is printed
         raise SwmctlError("attention maps are only available for the embedded model")

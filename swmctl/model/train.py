@@ -204,8 +204,11 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
                 model.network.train()
                 card = {"data": str(saqa_dir), "steps": step, "test accuracy": f"{rep.accuracy:.4f}",
                         "test balanced accuracy": f"{rep.balanced_accuracy:.4f}"}
-                if rep.balanced_accuracy > best:
-                    best = rep.balanced_accuracy
+                score = selection_score(rep.balanced_accuracy, None if rank is None else rank.mean_auc)
+                if rank is not None:
+                    card["test ranking AUC"] = f"{rank.mean_auc:.4f}"
+                if score > best:
+                    best = score
                     model.save(out / "best", card)
                 model.save(out / "last", card)
                 _save_state(state_path, opt, step, best, elapsed, saqa_dir)
@@ -219,6 +222,15 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         if on_log is not None and acc.is_main_process:
             on_log(record)
     return record
+
+
+def selection_score(balanced_accuracy: float, ranking_auc: float | None) -> float:
+    """What best/ keeps the maximum of: held-out balanced accuracy, averaged with the within-start
+    ranking AUC when the test split has branch groups (accuracy alone keeps a model that answers
+    from the image and stops improving at ranking, which is what planning needs)."""
+    if ranking_auc is None or not math.isfinite(ranking_auc):
+        return float(balanced_accuracy)
+    return 0.5 * (float(balanced_accuracy) + float(ranking_auc))
 
 
 def check_backbone(base_model: str | os.PathLike | None, lora: bool) -> None:

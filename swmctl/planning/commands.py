@@ -19,6 +19,7 @@ from swmctl.utils.io import atomic_path
 from swmctl.utils.lock import FolderLock
 from swmctl.utils.outdirs import check_out_file, check_out_folder
 from swmctl.utils.threads import apply_threads
+from swmctl.pretrained import default_world_model, world_of_task
 
 console = Console()
 
@@ -58,7 +59,7 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
     from swmctl.planning.value import ValueFunction
 
     if task is None or image is None:
-        raise SwmctlError("usage: swmctl plan --model RUN_DIR --task TASK --image IMG.png [--planner mppi|gradient]")
+        raise SwmctlError("usage: swmctl plan --task TASK --image IMG.png [--model RUN_DIR] [--planner mppi|gradient]")
     check_chunk_options(horizon, subchunk)
     validate.count("--subgoal", subgoal)
     validate.seed("--seed", seed)
@@ -66,6 +67,8 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
     img = load_image(image)
     prop = load_actions(proposal)
     overrides = parse_settings(settings)
+    if model is None:
+        model = shipped_default("world model", default_world_model(world_of_task(task)))
     ckpt = resolve_checkpoint(model)
     m = SemanticWorldModel.load(ckpt)
     m.network.eval()
@@ -118,11 +121,12 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
     check_chunk_options(horizon, subchunk, execute)
     validate.count("--proposals", proposals)
     validate.optional(validate.count, "--max-steps", max_steps)
-    if proposals != 1 and policy is None:
-        raise SwmctlError("--proposals applies with --policy RUN_DIR (base-policy samples) only")
     if planner in (None, "none") and settings:
         raise SwmctlError("--set applies to a planner, not to --planner none")
     seed_list = parse_seed_spec(seeds)
+    model, policy = eval_defaults(task, model, policy, planner)
+    if proposals != 1 and policy is None:
+        raise SwmctlError("--proposals applies with --policy RUN_DIR (base-policy samples) only")
     ckpt = resolve_checkpoint(model) if model is not None else None
     if policy is not None:
         from swmctl.policies.proposer import resolve_policy_checkpoint
@@ -185,6 +189,36 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
         if page is not None:
             console.print(f"report: {page}", highlight=False)
     return info
+
+
+def shipped_default(what: str, path: Path) -> Path:
+    """Say on stderr which shipped checkpoint stands in for an omitted option; return it."""
+    Console(stderr=True).print(f"using the shipped {what} {path}", highlight=False, soft_wrap=True)
+    return path
+
+
+def eval_defaults(task: str, model: Path | None, policy: Path | None,
+                  planner: str | None) -> tuple[Path | None, Path | None]:
+    """The world model and base policy ``swmctl eval`` uses when --model / --policy are omitted.
+
+    With neither given, the task's shipped base policy (if one is shipped) proposes and the
+    world's shipped world model plans (MPPI by default) or, with --planner none, the policy
+    acts alone. A world model the planner needs comes from the policy's world, else the task's.
+    """
+    from swmctl.pretrained import policy_path
+
+    needs_model = planner not in (None, "none", "idql")
+    if model is None and policy is None:
+        shipped_policy = policy_path(task) if planner != "idql" else None
+        if shipped_policy is not None:
+            policy = shipped_default(f"base policy of {task}", shipped_policy)
+        elif not needs_model:
+            raise SwmctlError(f"no base policy is shipped for {task}: pass --policy RUN_DIR, or plan with the "
+                              "shipped world model (--planner mppi)")
+    if model is None and needs_model:
+        world = _world_of(None, policy) if policy is not None else world_of_task(task)
+        model = shipped_default(f"{world} world model", default_world_model(world))
+    return model, policy
 
 
 def check_chunk_options(horizon: int, subchunk: int, execute: int | None = None) -> None:

@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# Rebuild every checkpoint shipped in swmctl/pretrained/ from scratch, with fixed seeds:
+# collect -> make-saqa -> train -> measure -> ship (copy into the package with its model card).
+#
+#   bash scripts/build_default_models.sh [WORK_DIR]     (default WORK_DIR: build/defaults)
+#
+# Two lanes run side by side, one CPU thread each (LangTable; OGBench). Every step is
+# resumable: re-running the script skips finished collections and resumes trainings.
+# Measured on 2 CPU cores (2026-12-15): about 2.5 hours in all; see README "Shipped models".
+set -euo pipefail
+HERE=$(cd "$(dirname "$0")" && pwd)
+W=$(realpath -m "${1:-build/defaults}")
+mkdir -p "$W"
+export OMP_NUM_THREADS=1
+CFG=$HERE/defaults
+
+langtable_lane() {
+  cd "$W"
+  # world-model data: expert pushes of the five paper tasks, reach, separate and play, each with
+  # 8 counterfactual 16-step branches every 4 (play: 8) steps; random actions without branches
+  for t in green_cube_to_blue_moon red_moon_to_green_star red_pentagon_to_blue_moon \
+           yellow_pentagon_to_red_moon yellow_star_to_blue_cube; do
+    swmctl collect --env langtable --policy expert --task push_$t --seeds 0-39 --branches 8 --branch-every 4 \
+        --out lt_br_expert_push_$t
+  done
+  swmctl collect --env langtable --policy expert --task reach_blue_cube --seeds 0-29 --branches 8 --branch-every 4 \
+      --out lt_br_expert_reach_blue_cube
+  swmctl collect --env langtable --policy expert --task separate_green_star --seeds 0-29 --branches 8 \
+      --branch-every 4 --out lt_br_expert_separate_green_star
+  swmctl collect --env langtable --policy play --seeds 0-59 --branches 8 --branch-every 8 --out lt_br_play
+  swmctl collect --env langtable --policy random --seeds 0-99 --out lt_random
+  [ -f lt_saqa/meta.json ] || swmctl make-saqa lt_br_* lt_random --out lt_saqa --test-seeds 25-29,35-39,50-59,90-99 \
+      --no-progress
+  swmctl train --saqa lt_saqa --out lt_swm --config "$CFG/swm_langtable.yaml"
+  swmctl train --eval-only --model lt_swm --saqa lt_saqa --json > lt_swm_eval.json
+  # the base policy of push_red_moon_to_blue_cube: 300 expert demonstrations
+  swmctl collect --env langtable --policy expert --task push_red_moon_to_blue_cube --seeds 0-299 \
+      --out lt_expert_push_red_moon_to_blue_cube
+  swmctl train --kind policy --data lt_expert_push_red_moon_to_blue_cube --task push_red_moon_to_blue_cube \
+      --out lt_policy_push_red_moon_to_blue_cube --config "$CFG/policy.yaml"
+}
+
+ogbench_lane() {
+  cd "$W"
+  swmctl collect --env ogbench --policy expert --task stack_blue_yellow --seeds 0-99 --branches 8 --branch-every 20 \
+      --out og_br_expert
+  swmctl collect --env ogbench --policy mix --task stack_blue_yellow --seeds 0-99 --branches 8 --branch-every 20 \
+      --out og_br_mix
+  [ -f og_saqa/meta.json ] || swmctl make-saqa og_br_expert og_br_mix --out og_saqa --test-seeds 90-99 --no-progress
+  swmctl train --saqa og_saqa --out og_swm --config "$CFG/swm_ogbench.yaml"
+  swmctl train --eval-only --model og_swm --saqa og_saqa --json > og_swm_eval.json
+  # the base policy of stack_blue_yellow: the expert trunks of the world-model data
+  swmctl train --kind policy --data og_br_expert --task stack_blue_yellow --out og_policy_stack_blue_yellow \
+      --config "$CFG/policy.yaml"
+}
+
+langtable_lane > "$W/langtable.log" 2>&1 &
+lt=$!
+ogbench_lane > "$W/ogbench.log" 2>&1 &
+og=$!
+wait $lt
+wait $og
+
+# closed-loop measurements for the model cards (seeds 6000-6049 are never trained on)
+cd "$W"
+swmctl eval --task reach_blue_cube --model lt_swm --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+    --no-report --no-progress --out eval_lt_reach_blue_cube
+swmctl eval --task reach_red --model og_swm --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+    --no-report --no-progress --out eval_og_reach_red
+swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --planner none \
+    --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy
+swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --planner none \
+    --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy
+
+SHIP="python $HERE/ship_checkpoint.py"
+$SHIP lt_swm/best swm_langtable --eval-only lt_swm_eval.json --eval eval_lt_reach_blue_cube \
+    --note "data: scripts/build_default_models.sh (LangTable lane), seeds 0-99; held out: seeds 25-29,35-39,50-59,90-99" \
+    --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread"
+$SHIP og_swm/best swm_ogbench --eval-only og_swm_eval.json --eval eval_og_reach_red \
+    --note "data: 100 expert stack_blue_yellow + 100 mix episodes with branches, seeds 0-99; held out: 90-99" \
+    --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread"
+$SHIP lt_policy_push_red_moon_to_blue_cube/best policy_push_red_moon_to_blue_cube --eval eval_lt_policy \
+    --note "data: 300 expert demonstrations (seeds 0-299); training: scripts/defaults/policy.yaml, 30 minutes"
+$SHIP og_policy_stack_blue_yellow/best policy_stack_blue_yellow --eval eval_og_policy \
+    --note "data: 100 expert demonstrations (seeds 0-99); training: scripts/defaults/policy.yaml, 30 minutes"
+du -sh "$HERE/../swmctl/pretrained"
