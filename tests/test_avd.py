@@ -163,6 +163,8 @@ def test_bad_inputs_are_one_line_errors(tmp_path):
 def test_cli_errors_exit_2(tmp_path, monkeypatch, capsys):
     from swmctl.cli import main
 
+    monkeypatch.setenv("SWMCTL_PRETRAINED", str(tmp_path / "none"))  # no shipped world model to fall back on
+
     for args, msg in ((["train", "--kind", "avd", "--out", str(tmp_path / "o")], "needs --data"),
                       (["train", "--kind", "idql", "--data", str(tmp_path), "--out", str(tmp_path / "o")], "needs --task"),
                       (["eval", "--task", "reach_blue_cube", "--planner", "avd", "--avd", str(tmp_path)],
