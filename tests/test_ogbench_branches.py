@@ -41,7 +41,8 @@ def _kind(br, name: str) -> np.ndarray:  # noqa: ANN001
 
 
 def test_every_kind_in_the_first_nine() -> None:
-    assert set(branch_plan(K)) == set(KINDS) and branch_plan(K)[0] == "oracle"
+    # every kind but "policy" (base-policy samples, only where a proposer is given)
+    assert set(branch_plan(K)) == set(KINDS) - {"policy"} and branch_plan(K)[0] == "oracle"
     assert branch_plan(2) == ["oracle", "oracle_noise"]
 
 
@@ -138,6 +139,25 @@ def test_other_subgoals_avoid_the_trunk_task() -> None:
     g = roller._other_oracle("other_grasp", ob, info, rng)
     assert isinstance(g, GraspPolicy) and isinstance(roller._other_oracle("other_reach", ob, info, rng), ExpertPolicy)
     assert np.allclose(g.target, info[f"privileged/block_{g.cube}_pos"] + (0, 0, GraspPolicy.LIFT))
+
+
+def test_policy_branches_replay_the_proposers_chunks() -> None:
+    from swmctl.envs.ogbench_cube.branches import BranchRoller
+    from swmctl.envs.ogbench_cube.oracles import ExpertPolicy
+    from swmctl.envs.ogbench_cube.tasks import parse_task
+    from swmctl.envs.ogbench_cube.world import _contact_model, _sim_env
+
+    env = _sim_env()
+    ob, info = env.reset(seed=1)
+    task = parse_task("stack_blue_yellow")
+    chunks = np.linspace(-1.5, 1.5, 2 * 4 * 5).reshape(2, 4, 5)  # longer than the horizon, partly out of bounds
+    roller = BranchRoller(env, 2, 3, task, _contact_model(env), kinds=["policy", "random"],
+                          propose=lambda n: chunks[:n])
+    actions, states = roller.roll(0, ExpertPolicy(task), ob, info, np.random.default_rng(0))
+    assert np.array_equal(actions[0], np.clip(chunks[0, :3], -1.0, 1.0)) and len(states) == 2
+    assert list(roller.branch_set().kind) == [KINDS.index("policy"), KINDS.index("random")]
+    with pytest.raises(ValueError, match="need a proposer"):
+        BranchRoller(env, 1, 3, task, _contact_model(env), kinds=["policy"])
 
 
 def test_stored_branch_labels_match_their_qpos(tmp_path) -> None:  # noqa: ANN001

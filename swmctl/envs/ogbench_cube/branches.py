@@ -22,13 +22,15 @@ The chunks span what a planner compares from one start:
 - ``oracle_flipped``: the oracle branch's chunk with the gripper channel negated, open loop;
 - ``other_grasp`` / ``other_stack`` / ``other_reach``: oracles of another subgoal (pick up
   another cube; stack another pair; reach another cube);
-- ``random``: uniform random actions in [-1, 1]^5.
+- ``random``: uniform random actions in [-1, 1]^5;
+- ``policy``: samples of a base policy, open loop (given as a proposer, e.g. by
+  benchmarks/value_ranking.py; never in the default mix).
 """
 
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -39,9 +41,9 @@ from swmctl.envs.ogbench_cube.tasks import Task
 from swmctl.errors import SwmctlError
 
 KINDS = ("oracle", "oracle_noise", "oracle_rotated", "oracle_flipped", "other_grasp", "other_stack",
-         "other_reach", "random")
-# The order kinds are assigned in (cycled for K beyond its length): every kind within the first
-# 9, "oracle" first because the rotated and flipped kinds replay its chunk.
+         "other_reach", "random", "policy")
+# The order kinds are assigned in (cycled for K beyond its length): every kind but "policy" within
+# the first 9, "oracle" first because the rotated and flipped kinds replay its chunk.
 _MIX = ("oracle", "oracle_noise", "other_stack", "oracle_rotated", "oracle_noise", "other_grasp",
         "oracle_flipped", "random", "other_reach", "oracle_noise", "other_stack", "oracle_rotated")
 NOISE_SCALES = (0.03, 0.1, 0.3)  # xi of the successive oracle_noise branches of one point
@@ -53,6 +55,9 @@ ENV_ATTRS = ("_target_block", "_target_task", "_success")
 _SIZES = ("nq", "nv", "na", "nu", "nmocap", "nbody", "ngeom", "nsite", "nuserdata")
 
 _SHADOW: list[Any] = []  # per-process shadow state env (creating one takes seconds)
+
+# A policy proposer: ``propose(n) -> (n, >= horizon, 5)`` chunks for the current trunk state.
+ProposeFn = Callable[[int], np.ndarray]
 
 
 def branch_plan(k: int) -> list[str]:
@@ -93,9 +98,16 @@ def _rotate_xy(chunk: np.ndarray, angle: float) -> np.ndarray:
 class BranchRoller:
     """Rolls out the branches of one trunk episode and collects them (:meth:`branch_set`)."""
 
-    def __init__(self, env: Any, k: int, horizon: int, task: Task | None, contacts: ContactModel) -> None:
+    def __init__(self, env: Any, k: int, horizon: int, task: Task | None, contacts: ContactModel,
+                 kinds: list[str] | None = None, propose: ProposeFn | None = None) -> None:
+        """``kinds`` overrides the default mix (:func:`branch_plan`), e.g. ``["policy"] * 8`` with ``propose``."""
         self.env, self.k, self.horizon, self.task, self.contacts = env, int(k), int(horizon), task, contacts
-        self.kinds = branch_plan(self.k)
+        self.kinds = branch_plan(self.k) if kinds is None else list(kinds)
+        self.propose = propose
+        if len(self.kinds) != self.k or any(x not in KINDS for x in self.kinds):
+            raise ValueError(f"need {self.k} branch kinds from {KINDS}, got {self.kinds}")
+        if "policy" in self.kinds and propose is None:
+            raise ValueError("policy branches need a proposer")
         self.shadow = shadow_env()
         bad = [n for n in _SIZES if getattr(env._model, n) != getattr(self.shadow._model, n)]
         if bad:
@@ -114,18 +126,23 @@ class BranchRoller:
             setattr(self.shadow, name, copy.copy(getattr(self.env, name)))
         self.shadow._reset_next_step = False
 
-    def roll(self, step: int, policy: Policy, ob: Any, info: dict[str, Any], rng: np.random.Generator) -> None:
+    def roll(self, step: int, policy: Policy, ob: Any, info: dict[str, Any], rng: np.random.Generator
+             ) -> tuple[list[np.ndarray], list[dict[str, np.ndarray]]]:
         """All branches from the current trunk state (step ``step``; ``ob``/``info`` its reading).
 
+        They are collected (:meth:`branch_set`) and also returned: this point's executed actions
+        (H, 5) and privileged states (H + 1 entries), one per branch, in the order of ``kinds``.
         OGBench's oracles draw from the global ``np.random`` (the final pose of a Markov oracle):
         it is seeded from ``rng`` here and restored afterwards, so the trunk's stream is untouched.
         """
         saved = np.random.get_state()
         np.random.seed(int(rng.integers(2**32)))
+        first = len(self.actions)
         try:
             self._roll(step, policy, ob, info, rng)
         finally:
             np.random.set_state(saved)
+        return self.actions[first:], self.states[first:]
 
     def _roll(self, step: int, policy: Policy, ob: Any, info: dict[str, Any], rng: np.random.Generator) -> None:
         expert = expert_of(policy)
@@ -134,7 +151,11 @@ class BranchRoller:
         else:
             base = self._other_oracle("other_stack", ob, info, rng)
         oracle_chunk: np.ndarray | None = None
-        n_noise = 0
+        n_noise = n_policy = 0
+        proposed: np.ndarray | None = None
+        if "policy" in self.kinds:
+            proposed = np.asarray(self.propose(self.kinds.count("policy")), np.float64)[:, : self.horizon]
+            proposed = np.clip(proposed, -1.0, 1.0)
         for kind in self.kinds:
             self._sync()
             controller: Policy | None = None
@@ -155,6 +176,10 @@ class BranchRoller:
                     chunk[:, 4] = -chunk[:, 4]
             elif kind == "random":
                 chunk = rng.uniform(-1.0, 1.0, (self.horizon, 5))
+            elif kind == "policy":
+                assert proposed is not None
+                chunk = proposed[n_policy]
+                n_policy += 1
             else:
                 controller = self._other_oracle(kind, ob, info, rng)
             actions, states = self._run(controller, chunk, xi, ob, info, rng)

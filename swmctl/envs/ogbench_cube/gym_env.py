@@ -44,7 +44,20 @@ class CubeWorldEnv(gym.Env):
         self.observation_space = gym.spaces.Box(0, 255, (size, size, 3), np.uint8)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (5,), np.float32)
         self._frame: np.ndarray | None = None
+        self._reading: tuple[Any, dict[str, Any]] | None = None
         self._t = 0
+
+    @property
+    def sim(self) -> Any:
+        """The wrapped OGBench state env (what OGBench's oracles and the branch roller drive)."""
+        return self._sim
+
+    @property
+    def sim_reading(self) -> tuple[Any, dict[str, Any]]:
+        """The wrapped env's ``(ob, info)`` after the last reset or step: what OGBench's oracles read."""
+        if self._reading is None:
+            raise RuntimeError("call reset() first")
+        return self._reading
 
     def _observe(self, info: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any], bool]:
         from swmctl.envs.ogbench_cube.predicates import task_success
@@ -58,14 +71,16 @@ class CubeWorldEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         # The inner env is reseeded from ours, so reset(seed=s) always gives the same scene.
-        _, info = self._sim.reset(seed=int(self.np_random.integers(2**31)))
+        ob, info = self._sim.reset(seed=int(self.np_random.integers(2**31)))
+        self._reading = (ob, info)
         self._t = 0
         frame, out, _ = self._observe(info)
         return frame, out
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        _, _, _, _, info = self._sim.step(a)
+        ob, _, _, _, info = self._sim.step(a)
+        self._reading = (ob, info)
         self._t += 1
         frame, out, ok = self._observe(info)
         return frame, float(ok), bool(ok and self.terminate_on_success), self._t >= self.max_steps, out

@@ -1,0 +1,100 @@
+"""benchmarks/value_ranking.py on OGBench stacking: the report, distinct candidates, the stacking gain."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+BLUE, YELLOW = 1, 2  # stack_blue_yellow: cube a, cube b
+
+
+def _load_benchmark() -> ModuleType:
+    """benchmarks/ is not a package: load the script from its path."""
+    name = "value_ranking_benchmark"
+    spec = importlib.util.spec_from_file_location(name, REPO / "benchmarks" / "value_ranking.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # dataclasses look their module up while the class is built
+    spec.loader.exec_module(mod)
+    return mod
+
+
+VR = _load_benchmark()
+
+
+def _state(gripper, cubes, grasped=(), touching=()) -> dict[str, np.ndarray]:  # noqa: ANN001
+    """A hand-made privileged state: cube centres as {index: xyz}, others on the floor far away."""
+    pos = np.array([[0.3 + 0.1 * i, -0.2, 0.02] for i in range(4)])
+    for i, xyz in cubes.items():
+        pos[i] = xyz
+    g = np.zeros(4, bool)
+    g[list(grasped)] = True
+    t = np.zeros((4, 4), bool)
+    for i, j in touching:
+        t[i, j] = t[j, i] = True
+    return {"gripper_pos": np.asarray(gripper, np.float32), "cube_pos": pos.astype(np.float32),
+            "grasped": g, "cube_touching": t}
+
+
+def _chunk(*states: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return {k: np.stack([s[k] for s in states]) for k in states[0]}
+
+
+def _gain(phase: int, *states: dict[str, np.ndarray]) -> float:
+    return float(VR.stack_gain([_chunk(*states)], BLUE, YELLOW, phase)[0])
+
+
+def test_stack_gain_on_hand_made_states() -> None:
+    bonus = VR.STACK_BONUS_M
+    far, near = _state((0.4, 0.0, 0.25), {BLUE: (0.4, 0.0, 0.02)}), _state((0.4, 0.0, 0.07), {BLUE: (0.4, 0.0, 0.02)})
+    held = _state((0.4, 0.0, 0.02), {BLUE: (0.4, 0.0, 0.02)}, grasped=[BLUE])
+    assert _gain(0, far, near) == pytest.approx(0.18, abs=1e-6)  # grasp: the pinch came 18 cm closer
+    assert _gain(0, far, held) == pytest.approx(0.23 + bonus, abs=1e-6)  # ... and closed on the cube
+    assert _gain(0, near, far) == pytest.approx(-0.18, abs=1e-6)
+
+    def carried(x: float, z: float, grasped: bool = True) -> dict[str, np.ndarray]:
+        return _state((x, 0.0, z), {BLUE: (x, 0.0, z), YELLOW: (0.6, 0.0, 0.02)}, grasped=[BLUE] if grasped else [])
+
+    on_b = _state((0.6, 0.0, 0.15), {BLUE: (0.6, 0.0, 0.06), YELLOW: (0.6, 0.0, 0.02)}, touching=[(BLUE, YELLOW)])
+    assert _gain(1, carried(0.4, 0.02), carried(0.4, 0.3)) == pytest.approx(0.0, abs=1e-6)  # lifting is no regress
+    assert _gain(1, carried(0.4, 0.3), carried(0.5, 0.3)) == pytest.approx(0.1, abs=1e-6)  # carried 10 cm nearer
+    assert _gain(1, carried(0.4, 0.3), carried(0.5, 0.02, grasped=False)) == pytest.approx(0.1 - bonus, abs=1e-6)
+    assert _gain(1, carried(0.4, 0.3), on_b) == pytest.approx(0.2 + bonus, abs=1e-6)  # placed and released
+    # The subgoal a state is in: grasp until cube a is held, place while it is held or rests on b.
+    assert [VR.stack_phase(s, BLUE, YELLOW) for s in (far, held, on_b, carried(0.4, 0.02, False))] == [0, 1, 1, 0]
+
+
+def test_ogbench_ranking_report_and_distinct_candidates() -> None:
+    pytest.importorskip("ogbench")
+    from swmctl.model.actions import ActionStats
+    from swmctl.model.swm import SemanticWorldModel
+    from swmctl.planning.spec import load_task_spec, spec_questions
+
+    task = "stack_blue_yellow"
+    torch.manual_seed(0)
+    qs = list(spec_questions(load_task_spec("ogbench", task)))
+    model = SemanticWorldModel.build(qs, ActionStats.from_bounds(-1, 1, dim=5), "ogbench", (224, 224),
+                                     image_size=(112, 112), max_actions=16, d_model=32, conv_channels=32,
+                                     head_hidden=64)
+    args = VR.build_parser().parse_args(["--model", "unused", "--world", "ogbench", "--tasks", task,
+                                         "--proposer", "oracle_noise", "--seeds", "6000", "--candidates", "3",
+                                         "--replans", "1", "--execute", "1", "--skip", "0"])
+    assert VR.check_args(args) == (task,)
+    tally = VR.collect(model, "ogbench", task, [6000], args)
+    assert tally.phases == [0] and tally.values[0].shape == tally.gains[0].shape == (3,)
+    assert np.ptp(tally.gains[0]) > 1e-3  # the oracle and its noisy copies really are different rollouts
+    report = VR.summarize(tally, task, args)
+    assert {"task", "proposer", "replans", "candidates", "corr_value_true_gain", "value_pick_beats_average",
+            "true_gain_of_value_pick_m", "true_gain_of_average_m", "seconds"} <= set(report)
+    assert report["replans"] == 1 and report["candidates"] == 3 and "skip" not in report
+    assert [g["replans"] for g in report["per_subgoal"]] == [1, 0]
+    assert report["per_subgoal"][0]["subgoal"] == "grasp the blue cube"
+    # One question at this replan ("grasped"), answered for 3 candidates x 2 prefixes.
+    assert 0.0 <= report["cube_grasped_accuracy"] <= 1.0 and "cube_on_cube_accuracy" not in report
+    assert len(tally.answers["cube_grasped"][0]) == 6
