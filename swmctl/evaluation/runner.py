@@ -36,7 +36,12 @@ IDQL = "idql"  # the IDQL baseline is a planner name on the command line but a p
 
 @dataclass(frozen=True)
 class EvalConfig:
-    """What is evaluated. ``planner=None`` runs the base policy alone."""
+    """What is evaluated. ``planner=None`` runs the base policy alone.
+
+    ``subgoal_policies`` (instead of ``policy``) gives one base policy per subgoal of the task (a
+    multi-step task: each push's own policy); the world model's zero-horizon answers switch the
+    subgoal and with it the policy that proposes, with or without a planner.
+    """
 
     world: str
     task: str
@@ -51,11 +56,16 @@ class EvalConfig:
     execute: int = 4
     proposals: int = 1
     max_steps: int | None = None
+    subgoal_policies: tuple[str, ...] = ()
 
     def identity(self) -> dict[str, Any]:
         """Everything but the seeds: a resumed run must match it."""
         d = asdict(self)
         d.pop("seeds")
+        if not d["subgoal_policies"]:
+            d.pop("subgoal_policies")  # evaluations written before the field existed still resume
+        else:
+            d["subgoal_policies"] = list(d["subgoal_policies"])
         return d
 
     def check(self) -> None:
@@ -63,11 +73,25 @@ class EvalConfig:
             raise SwmctlError("no seeds to evaluate")
         if self.planner not in (None, IDQL) and self.model is None:
             raise SwmctlError("planning needs a world model: pass --model RUN_DIR")
-        if self.planner is None and self.policy is None:
+        if self.planner is None and self.policy is None and not self.subgoal_policies:
             raise SwmctlError("nothing to evaluate: pass --model with --planner, or --policy")
         if not 1 <= self.execute <= self.horizon:
             raise SwmctlError(f"--execute must be in [1, {self.horizon}], got {self.execute}")
         check_task(self.world, self.task, self.ood)
+        if self.subgoal_policies:
+            self._check_subgoal_policies()
+
+    def _check_subgoal_policies(self) -> None:
+        from swmctl.planning.spec import load_task_spec
+
+        if self.policy is not None or self.planner == IDQL:
+            raise SwmctlError("subgoal policies replace the one base policy (and do not go with idql)")
+        if self.model is None:
+            raise SwmctlError("switching base policies with the subgoals needs a world model (its zero-horizon "
+                              "answers judge the subgoals): pass --model RUN_DIR")
+        n = len(load_task_spec(self.world, self.task).subgoals)
+        if len(self.subgoal_policies) != n:
+            raise SwmctlError(f"{self.task} has {n} subgoal(s), got {len(self.subgoal_policies)} subgoal policies")
 
 
 # -- worker side ----------------------------------------------------------------------------------
@@ -102,6 +126,11 @@ def build_agent(cfg: EvalConfig) -> Any:
     if cfg.planner == IDQL:  # acts alone, no world model
         assert cfg.policy is not None
         proposer = idql_proposer(cfg.policy, cfg.world, cfg.execute, cfg.planner_settings)
+    elif cfg.subgoal_policies:
+        from swmctl.planning.agent import SubgoalProposers
+        from swmctl.policies.proposer import load_proposer
+
+        proposer = SubgoalProposers([load_proposer(p, cfg.world, cfg.horizon) for p in cfg.subgoal_policies])
     elif cfg.policy is not None:
         from swmctl.policies.proposer import load_proposer
 
@@ -175,7 +204,7 @@ def _worker_run(job: tuple[int, str | None]) -> dict[str, Any]:
 
 
 def _from_dict(d: dict[str, Any]) -> EvalConfig:
-    return EvalConfig(**{**d, "seeds": tuple(d["seeds"])})
+    return EvalConfig(**{**d, "seeds": tuple(d["seeds"]), "subgoal_policies": tuple(d.get("subgoal_policies", ()))})
 
 
 # -- parent side ----------------------------------------------------------------------------------

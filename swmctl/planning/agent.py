@@ -4,12 +4,15 @@ Subgoals are pursued in order; before each plan the world model's zero-horizon a
 current frame decide whether the current subgoal is complete (``Subgoal.is_done``). A proposer
 (a base policy) gives the starting sequences; without one, MPPI warm-starts from the previous plan
 shifted by the executed actions and the gradient planner starts from that shifted plan too.
+``SubgoalProposers`` holds one proposer per subgoal (a multi-step task's push policies): the one of
+the current subgoal proposes, switched with the subgoal, also when the proposals are executed
+without planning (``planner=None`` with a world model, which still judges the subgoals).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Protocol, Sequence
 
 import numpy as np
 import torch
@@ -27,6 +30,31 @@ class Proposer(Protocol):
     def observe(self, frame: np.ndarray, info: dict[str, Any]) -> None: ...
 
     def propose(self, n: int, generator: torch.Generator) -> np.ndarray: ...
+
+
+class SubgoalProposers:
+    """One proposer per subgoal; ``select(i)`` picks the one that proposes. Every one of them sees
+    every frame, so the next subgoal's policy has its observation history when it takes over."""
+
+    def __init__(self, proposers: Sequence[Proposer]) -> None:
+        if not proposers:
+            raise ValueError("SubgoalProposers needs at least one proposer")
+        self.proposers, self.index = list(proposers), 0
+
+    def reset(self) -> None:
+        self.index = 0
+        for p in self.proposers:
+            p.reset()
+
+    def observe(self, frame: np.ndarray, info: dict[str, Any]) -> None:
+        for p in self.proposers:
+            p.observe(frame, info)
+
+    def select(self, subgoal_index: int) -> None:
+        self.index = min(int(subgoal_index), len(self.proposers) - 1)
+
+    def propose(self, n: int, generator: torch.Generator) -> np.ndarray:
+        return self.proposers[self.index].propose(n, generator)
 
 
 @dataclass
@@ -95,17 +123,25 @@ class PlanningAgent:
             self.proposer.observe(frame, info or {})
 
     def act(self, frame: np.ndarray) -> np.ndarray:
-        """The next ``execute`` raw actions for the current ``frame`` (already observed), shape (execute, A)."""
+        """The next ``execute`` raw actions for the current ``frame`` (already observed), shape (execute, A).
+
+        With a world model the subgoals are judged first (zero-horizon answers), so the proposer of
+        the subgoal that is current now proposes; without a planner its first proposal is executed.
+        """
+        features = None
+        if self.model is not None and (self.planner is not None or len(self.spec.subgoals) > 1):
+            with torch.no_grad():
+                features = self.model.encode_image(frame)  # once for the completion test and the plan
+            if len(self.spec.subgoals) > 1:
+                self._advance_subgoals(features)
+        if isinstance(self.proposer, SubgoalProposers):
+            self.proposer.select(self.subgoal_index)
         proposals = None
         if self.proposer is not None:
             proposals = self.proposer.propose(self.proposals, self.generator)
         if self.planner is None:
             plan = np.asarray(proposals, np.float32)[0]
         else:
-            with torch.no_grad():
-                features = self.model.encode_image(frame)  # once for the completion test and the plan
-            if len(self.spec.subgoals) > 1:
-                self._advance_subgoals(features)
             if proposals is None:
                 proposals = self._shifted_previous()
             value = ValueFunction(self.model, frame, self.spec.subgoals[self.subgoal_index],

@@ -2,10 +2,12 @@
 
 Works in normalised action units ([-1, 1] per dimension, the model's action statistics), so one set
 of settings serves both worlds. The first iteration samples uniformly in the bounds, or starts from
-the given proposals (base-policy samples, or the previous plan shifted by the executed actions);
-every later iteration includes the current mean as one candidate. The plan returned is the best
-sequence scored (the final mean is scored too), so more iterations never lower the value.
-Cost: ``iterations + 1`` batched forward passes of ``samples`` candidates each.
+the given proposals (base-policy samples, or the previous plan shifted by the executed actions):
+they are its first candidates, all of them even when there are more than ``samples``, and the
+rest of the batch is noise around the first proposal; every later iteration includes the current
+mean as one candidate. The plan returned is the best sequence scored (the final mean is scored
+too), so more iterations never lower the value. Cost: ``iterations + 1`` batched forward passes
+of ``samples`` candidates each (the first of max(samples, proposals)).
 """
 
 from __future__ import annotations
@@ -38,10 +40,13 @@ class MPPIPlanner(Planner):
         if proposals is None:
             u = torch.rand((k, *shape), generator=generator) * 2 - 1  # uniform in the bounds
         else:
-            p = stats.normalize(proposals)[:k]
+            p = stats.normalize(proposals)  # every proposal is scored, none dropped
             extra = k - len(p)
-            noise = torch.randn((extra, *shape), generator=generator) * self.init_std
-            u = torch.cat([p, (p[:1] + noise).clamp(-1, 1)]) if extra > 0 else p
+            if extra > 0:
+                noise = torch.randn((extra, *shape), generator=generator) * self.init_std
+                u = torch.cat([p, (p[:1] + noise).clamp(-1, 1)])
+            else:
+                u = p
         best_u, best_v = u[0], -float("inf")
         history: list[float] = []
         mean = std = None
