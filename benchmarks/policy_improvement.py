@@ -1,110 +1,127 @@
-"""The paper's policy-improvement comparison in one command: base diffusion policy vs the same
-policy refined by gradient planning with the world model, per LangTable push task.
+"""The paper's policy-improvement tables in one resumable command: collect -> train -> evaluate ->
+table, for LangTable push (and its OOD block set, and the multi-step tasks) and OGBench stacking
+(and its OOD background), with the columns base | IDQL | AVD | SWM.
 
-For every task: collect expert demonstrations (if missing), train the base policy (if not
-trained), evaluate the base policy alone and with SWM gradient planning on the same seeds, then
-print one table with success rates, 95% Wilson intervals and training times. Every step is
-resumable: re-running the command continues where it stopped.
+    python benchmarks/policy_improvement.py --model-langtable runs/lt --model-ogbench runs/og \
+        --root runs/table [--rows push,ood,multistep,stack,stack_ood] [--columns base,idql,avd,swm] \
+        [--seeds 6000-6049] [--workers 2] [--planner gradient|mppi] [--proposals N] [--set k=v] [--dry-run]
 
-    python benchmarks/policy_improvement.py --model runs/lt --root runs/improve \
-        --seeds 6000-6049 --train-minutes 10 --workers 2 [--best-of 8]
-
-``--best-of N`` adds a column: N base-policy samples per plan, all refined by gradient planning
-together, the best by the world model's value executed. ``--set k=v`` changes the gradient
-planner's settings (default: the paper's LangTable ones). ``--policy-config`` is a policy
-training YAML (as for ``swmctl train --kind policy --config``).
+Every stage is a cell with a done-marker under ROOT/cells: re-running skips finished cells and
+resumes the unfinished one (collect skips finished episodes, training resumes from last/, the
+evaluation from its finished episodes). ``--dry-run`` prints the cells (done / to do / blocked)
+and runs nothing. ROOT/table.md and ROOT/table.json are rewritten after every cell. ``--rows``
+takes groups or row ids (a task name, ``<task>_ood``, MS1..MS4); ``--stages collect,train``
+stops before evaluating, ``--stages eval`` evaluates what is trained and reports the rest as
+missing. Rows and cells: see swmctl/evaluation/improvement.py.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import time
+import sys
 from pathlib import Path
+from typing import Any, Sequence
 
-from rich.console import Console
-from rich.table import Table
-
-from swmctl.data.collect import collect
-from swmctl.envs.base import CollectConfig
-from swmctl.evaluation import EvalConfig, evaluate
-from swmctl.model.commands import resolve_checkpoint
-from swmctl.planning.commands import parse_settings, planner_settings
-from swmctl.policies.config import PolicyTrainConfig
-from swmctl.policies.train import train_policy
+from swmctl.errors import SwmctlError
+from swmctl.evaluation.improvement import COLUMNS, GROUPS, STAGES, Markers, Plan, TableConfig, describe, parse_list
+from swmctl.evaluation.improvement import run_table, table_markdown
 from swmctl.utils.seeds import parse_seed_spec
 
-PAPER_TASKS = ["push_green_cube_to_blue_moon", "push_red_moon_to_green_star", "push_red_pentagon_to_blue_moon",
-               "push_yellow_pentagon_to_red_moon", "push_yellow_star_to_blue_cube"]
-OOD_TASKS = ["push_blue_star_to_red_cube", "push_yellow_moon_to_purple_cube"]
 
-
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--model", required=True, help="world-model run folder")
-    ap.add_argument("--root", required=True, help="folder for data, policies and evaluations")
-    ap.add_argument("--tasks", nargs="*", default=PAPER_TASKS + OOD_TASKS)
-    ap.add_argument("--seeds", default="6000-6049", help="evaluation seeds")
-    ap.add_argument("--demos", default="0-299", help="expert demonstration seeds per task")
-    ap.add_argument("--train-minutes", type=float, default=10.0)
-    ap.add_argument("--train-steps", type=int, default=None,
-                    help="policy step budget (with --train-minutes as a cap): equal training whatever the load")
-    ap.add_argument("--policy-config", default=None, help="policy training YAML")
-    ap.add_argument("--best-of", type=int, nargs="*", default=[], help="extra SWM columns with N proposals")
-    ap.add_argument("--set", action="append", default=[], help="gradient planner setting key=value")
-    ap.add_argument("--base-only", action="store_true",
-                    help="train and evaluate the base policies only (e.g. while the world model trains)")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--videos", type=int, default=1)
-    args = ap.parse_args()
-    root = Path(args.root)
-    model = resolve_checkpoint(Path(args.model))
-    seeds = tuple(parse_seed_spec(args.seeds))
-    settings = planner_settings("gradient", "langtable", parse_settings(args.set))
-    agents = [("base", None, 1)]
-    if not args.base_only:
-        agents += [("swm", "gradient", 1)] + [(f"swm_best{n}", "gradient", n) for n in args.best_of]
-    console = Console()
-    rows = []
-    for task in args.tasks:
-        ood = task in OOD_TASKS
-        data = root / "data" / task
-        collect(CollectConfig(env="langtable", policy="expert", task=task, ood=ood), parse_seed_spec(args.demos),
-                data, workers=args.workers)
-        t0 = time.perf_counter()
-        summary = train_policy([data], task, root / "policies" / task,
-                               PolicyTrainConfig.from_yaml(args.policy_config,
-                                                           {"max_minutes": args.train_minutes, "threads": 1,
-                                                            "max_steps": args.train_steps}),
-                               progress=True)
-        console.print(f"{task}: policy trained {summary['elapsed_s'] / 60:.1f} min in total "
-                      f"({time.perf_counter() - t0:.0f} s this run), held-out loss {summary['best_val_loss']:.4f}")
-        results = {}
-        for agent, planner, proposals in agents:
-            cfg = EvalConfig(world="langtable", task=task, seeds=seeds, model=str(model) if planner else None,
-                             policy=str(root / "policies" / task), planner=planner,
-                             planner_settings=settings if planner else {}, ood=ood, proposals=proposals)
-            results[agent] = evaluate(cfg, root / "eval" / f"{task}_{agent}", workers=args.workers,
-                                      videos=args.videos)["aggregated"]
-        rows.append((task, ood, (summary["elapsed_s"], summary["step"]), results))
-        (root / "improvement.json").write_text(json.dumps(
-            [{"task": t, "ood": o, "policy_train_s": s[0], "policy_steps": s[1], **r} for t, o, s, r in rows],
-            indent=2))
-    table = Table(title=f"base policy vs SWM gradient planning ({len(seeds)} seeds, 95% Wilson intervals)")
-    names = [a for a, _, _ in agents]
-    # wall-clock minutes depend on what else ran on the machine; the step budget is what is equal
-    for col in ("task", "ood", "policy steps (min)", *names, "gain (points)"):
-        table.add_column(col)
-    fmt = lambda a: f"{a['pc_success']:.0f}% [{a['ci95'][0]:.0f}, {a['ci95'][1]:.0f}]"  # noqa: E731
-    for task, ood, (train_s, steps), r in rows:
-        gain = f"{r['swm']['pc_success'] - r['base']['pc_success']:+.0f}" if "swm" in r else "-"
-        table.add_row(task, "yes" if ood else "no", f"{steps} ({train_s / 60:.1f})", *(fmt(r[n]) for n in names), gain)
-    console.print(table)
-    for name in names:
-        vals = [r[name]["pc_success"] for _, o, _, r in rows if not o]
-        if vals:
-            console.print(f"{name}: average success over the in-distribution push tasks {sum(vals) / len(vals):.1f}%")
+    add = ap.add_argument
+    add("--root", required=True, help="folder for data, policies, evaluations, cells/ and the table")
+    add("--model-langtable", "--model", default=None, help="LangTable world-model run folder")
+    add("--model-ogbench", default=None, help="OGBench world-model run folder")
+    add("--rows", default=",".join(GROUPS), help=f"groups ({', '.join(GROUPS)}) and/or row ids")
+    add("--columns", default=",".join(COLUMNS), help="which of base,idql,avd,swm to fill")
+    add("--stages", default=",".join(STAGES), help="which of collect,train,eval to run")
+    add("--seeds", default="6000-6049", help="evaluation seeds (every cell)")
+    add("--demos", default="0-299", help="expert demonstration seeds per task")
+    add("--suboptimal", default="300-599", help="noisy-expert episode seeds per task (IDQL and AVD data)")
+    add("--collect-max-steps", type=int, default=None, help="episode length of the collections (default: the world's)")
+    add("--eval-max-steps", type=int, default=None, help="episode length of the evaluations (default: the world's)")
+    add("--train-minutes", type=float, default=None, help="base-policy wall-clock budget (default 10)")
+    add("--train-steps", type=int, default=None, help="base-policy step budget (equal training whatever the load)")
+    for kind in ("policy", "idql", "avd"):
+        add(f"--{kind}-config", default=None, help=f"{kind} training YAML (as for swmctl train --kind {kind})")
+    add("--train-set", action="append", default=[], metavar="KIND.KEY=VALUE",
+        help="a training option of policy, idql or avd, e.g. idql.max_minutes=30")
+    add("--planner", default="gradient", choices=("gradient", "mppi"), help="the SWM column's planner")
+    add("--proposals", type=int, default=1, help="base-policy samples per plan of the SWM column")
+    add("--set", action="append", default=[], help="SWM planner setting key=value (default: the paper's)")
+    add("--idql-set", action="append", default=[], help="IDQL setting (samples=N)")
+    add("--avd-set", action="append", default=[], help="AVD planner setting key=value")
+    add("--avd-proposals", type=int, default=16, help="base-policy samples per AVD plan")
+    add("--avd-langtable", default=None, help="a trained LangTable AVD run (skips AVD training)")
+    add("--avd-ogbench", default=None, help="a trained OGBench AVD run (skips AVD training)")
+    add("--workers", type=int, default=2)
+    add("--videos", type=int, default=1, help="videos per evaluation cell")
+    add("--dry-run", action="store_true", help="print the cells (done / to do) and run nothing")
+    add("--no-progress", action="store_true")
+    return ap
+
+
+def train_options(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """Per kind (policy, idql, avd): its YAML's options, then --train-minutes / --train-steps
+    (policy only), then --train-set."""
+    from swmctl.planning.commands import parse_settings
+    from swmctl.utils.io import read_yaml_mapping
+
+    out = {kind: read_yaml_mapping(getattr(args, f"{kind}_config")) if getattr(args, f"{kind}_config") else {}
+           for kind in ("policy", "idql", "avd")}
+    budget = {"max_minutes": args.train_minutes, "max_steps": args.train_steps}
+    out["policy"] = {"threads": 1, "max_minutes": 10.0, **out["policy"],
+                     **{k: v for k, v in budget.items() if v is not None}}
+    for key, value in parse_settings(args.train_set).items():
+        kind, _, name = key.partition(".")
+        if kind not in out or not name:
+            raise SwmctlError(f"--train-set {key}=...: use KIND.KEY=VALUE with KIND policy, idql or avd")
+        out[kind][name] = value
+    return out
+
+
+def config_from_args(args: argparse.Namespace) -> TableConfig:
+    from swmctl.model.commands import resolve_checkpoint
+    from swmctl.planning.commands import parse_settings
+
+    models = {w: str(resolve_checkpoint(Path(p)).resolve()) for w, p in
+              (("langtable", args.model_langtable), ("ogbench", args.model_ogbench)) if p}
+    train = train_options(args)
+    return TableConfig(
+        root=Path(args.root), models=models, rows=parse_list(args.rows), columns=parse_list(args.columns),
+        stages=parse_list(args.stages), seeds=tuple(parse_seed_spec(args.seeds)),
+        demos=tuple(parse_seed_spec(args.demos)), suboptimal=tuple(parse_seed_spec(args.suboptimal)),
+        collect_max_steps=args.collect_max_steps, eval_max_steps=args.eval_max_steps, policy_train=train["policy"],
+        idql_train=train["idql"], avd_train=train["avd"], planner=args.planner,
+        planner_overrides=parse_settings(args.set), proposals=args.proposals,
+        idql_settings=parse_settings(args.idql_set), avd_settings=parse_settings(args.avd_set),
+        avd_proposals=args.avd_proposals,
+        avd_runs={w: p for w, p in (("langtable", args.avd_langtable), ("ogbench", args.avd_ogbench)) if p},
+        workers=args.workers, videos=args.videos, progress=not args.no_progress)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        cfg = config_from_args(args)
+        if args.dry_run:
+            plan = Plan(cfg)
+            print(f"plan for {plan.root} ({len(plan.cells)} cells):")
+            print("\n".join(describe(plan, Markers(plan.root))))
+            return 0
+        table = run_table(cfg)
+    except SwmctlError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("stopped; re-run the same command to resume", file=sys.stderr)
+        return 130
+    print(table_markdown(table))
+    print(f"wrote {Path(cfg.root) / 'table.md'} and table.json")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

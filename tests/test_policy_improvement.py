@@ -1,0 +1,257 @@
+"""The policy-improvement table command: resume without recomputing, --dry-run, MPPI's first
+candidates, and multi-step subgoal (and proposer) switching in the closed loop."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from test_idql import TINY_IDQL
+from test_planning import IMAGE, GO_RIGHT, StubModel, value_fn
+from test_policy_diffusion import TINY_RUN, tiny_policy
+
+from swmctl.avd.config import AVDConfig
+from swmctl.avd.model import AVDModel
+from swmctl.evaluation import EvalConfig, evaluate
+from swmctl.evaluation import improvement as im
+from swmctl.model.actions import ActionStats
+from swmctl.model.swm import SemanticWorldModel
+from swmctl.planning import get_planner
+from swmctl.planning.agent import PlanningAgent, SubgoalProposers
+from swmctl.planning.spec import Subgoal, TaskSpec, Term, load_task_spec, spec_questions
+
+PUSH = "push_green_cube_to_blue_moon"
+MS1 = "push_red_pentagon_to_blue_moon_then_yellow_pentagon_to_red_moon"
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "policy_improvement.py"
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("policy_improvement", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def lt_model(tmp_path_factory):
+    torch.manual_seed(0)
+    qs = sorted({q for t in (PUSH, MS1) for q in spec_questions(load_task_spec("langtable", t))})
+    m = SemanticWorldModel.build(qs, ActionStats.from_bounds(-0.03, 0.03, dim=2), "langtable", (180, 320),
+                                 image_size=(90, 160), max_actions=16, d_model=32, conv_channels=32, head_hidden=64)
+    path = tmp_path_factory.mktemp("swm") / "lt"
+    m.save(path, {"note": "untrained, for tests"})
+    return path
+
+
+def tiny_config(root, model, avd_run, **kw):
+    """One push row, every column, a few short episodes and two training steps per trainer."""
+    base = dict(root=root, models={"langtable": str(model)}, rows=(PUSH,), seeds=(6000,), demos=(0, 1, 2),
+                suboptimal=(3, 4), collect_max_steps=40, eval_max_steps=4,
+                policy_train={**TINY_RUN, "max_steps": 2, "eval_every": 2, "threads": 1},
+                idql_train={**TINY_IDQL, "max_steps": 2, "eval_every": 2, "threads": 1},
+                planner_overrides={"iterations": 1}, idql_settings={"samples": 2},
+                avd_settings={"iterations": 1, "samples": 2, "elites": 1, "strips": 1}, avd_proposals=2,
+                avd_runs={"langtable": str(avd_run)}, workers=1, videos=0, progress=False)
+    return im.TableConfig(**{**base, **kw})
+
+
+@pytest.fixture(scope="module")
+def avd_run(tmp_path_factory):
+    torch.manual_seed(0)
+    tiny = {"chunk": 16, "channels": [8, 8, 16], "blocks": 1, "groups": 4, "embed_dim": 16, "num_inference_steps": 1}
+    path = tmp_path_factory.mktemp("avd") / "run"
+    AVDModel.build(AVDConfig.from_dict({**AVDConfig().to_dict(), **tiny})).save(path)
+    return path
+
+
+# (a) --------------------------------------------------------------------------------------------------
+def test_table_resumes_without_redoing_finished_cells(lt_model, avd_run, tmp_path, monkeypatch):
+    root = tmp_path / "table"
+    cfg = tiny_config(root, lt_model, avd_run)
+    table = im.run_table(cfg, say=lambda s: None)
+    cells = table["rows"][0]["cells"]
+    assert set(cells) == {"base", "idql", "avd", "swm"}
+    for column, cell in cells.items():
+        assert cell["status"] == "done", (column, cell)
+        assert cell["episodes"] == 1 and 0 <= cell["pc_success"] <= 100 and len(cell["ci95"]) == 2
+    assert cells["swm"]["plan_s_per_chunk"] > 0 and cells["avd"]["plan_s_per_chunk"] > 0
+    assert cells["base"]["plan_s_per_chunk"] is None
+    assert table["rows"][0]["base_policies"][0]["steps"] == 2
+    assert table["swm_planner"]["settings"]["langtable"] == {"iterations": 1, "lr": 0.02, "clip": 1.0}
+    assert table["cells"] == {"done": 8}  # 2 collections, base policy, IDQL, 4 evaluations (AVD given)
+    md, js = (root / "table.md").read_text(), (root / "table.json").read_text()
+    assert f"| {PUSH} | 2 (" in md and ("1/1" in md or "0/1" in md)
+    markers = sorted(root.glob("cells/**/*.json"))
+    mtimes = {p: p.stat().st_mtime_ns for p in markers}
+
+    def recomputed(*a, **k):
+        raise AssertionError("a finished cell was run again")
+
+    for name in ("collect", "train_policy", "train_idql", "train_avd", "evaluate"):
+        monkeypatch.setattr(im, name, recomputed)
+    again = im.run_table(cfg, say=lambda s: None)
+    assert again == table
+    assert (root / "table.md").read_text() == md and (root / "table.json").read_text() == js
+    assert {p: p.stat().st_mtime_ns for p in sorted(root.glob("cells/**/*.json"))} == mtimes
+    # more seeds: only the evaluations are to do again (they resume per episode), not the data or training
+    plan = im.Plan(tiny_config(root, lt_model, avd_run, seeds=(6000, 6001)))
+    states = {c: im.cell_state(plan, im.Markers(plan.root), c)[0] for c in plan.cells}
+    assert {c for c, s in states.items() if s != "done"} == {f"eval/{PUSH}/{c}" for c in ("base", "idql", "avd", "swm")}
+    first = im.Plan(cfg).cells
+    assert all(plan.cells[c].out == first[c].out for c in first)  # ... into the same folders
+    other = im.Plan(tiny_config(root, lt_model, avd_run, planner_overrides={"iterations": 2})).cells
+    swm, base = f"eval/{PUSH}/swm", f"eval/{PUSH}/base"
+    assert other[swm].out != first[swm].out and other[base].out == first[base].out  # new settings: a new folder
+
+
+def test_a_row_whose_base_policy_is_missing_is_reported_not_crashed_on(lt_model, avd_run, tmp_path):
+    cfg = tiny_config(tmp_path / "t", lt_model, avd_run, rows=("MS1",), columns=("base", "swm"), stages=("eval",))
+    table = im.run_table(cfg, say=lambda s: None)
+    row = table["rows"][0]
+    assert [p["status"] for p in row["base_policies"]] == ["missing", "missing"]
+    for cell in row["cells"].values():
+        assert cell["status"] == "blocked" and cell["missing"] == "base policy missing"
+    assert "base policy missing" in (tmp_path / "t" / "table.md").read_text()
+
+
+# (d) --------------------------------------------------------------------------------------------------
+def test_dry_run_lists_the_cells_and_runs_nothing(lt_model, tmp_path, capsys):
+    root = tmp_path / "never"
+    assert load_script().main(["--root", str(root), "--model-langtable", str(lt_model), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert not root.exists()
+    for cell in (f"collect/langtable/{PUSH}_expert", f"train/base/{PUSH}", f"eval/{PUSH}/base", f"eval/{PUSH}/swm",
+                 f"train/idql/{PUSH}", "train/avd/langtable", "eval/MS1/swm", "eval/push_blue_star_to_red_cube_ood/avd",
+                 "collect/ogbench/stack_blue_yellow_ood_expert", "eval/stack_yellow_red/idql"):
+        assert cell in out
+    assert "to do" in out and "blocked" in out
+    assert "eval/stack_blue_yellow/swm" in out and "no world model (--model-ogbench)" in out
+    assert "eval/MS1/idql" not in out  # multi-step rows have base and SWM only
+    assert load_script().main(["--root", str(root), "--model-langtable", str(lt_model), "--dry-run",
+                               "--rows", "push", "--columns", "base,swm"]) == 0
+    out = capsys.readouterr().out
+    assert "idql" not in out and "avd" not in out and "noisy" not in out and "ogbench" not in out
+    assert out.count("eval/") == 10
+    assert load_script().main(["--root", str(root), "--rows", "nope", "--dry-run"]) == 2
+    assert "unknown nope" in capsys.readouterr().err
+    assert load_script().main(["--root", str(root), "--train-set", "bogus=1", "--dry-run"]) == 2
+    assert "KIND.KEY=VALUE" in capsys.readouterr().err
+
+
+# (b) --------------------------------------------------------------------------------------------------
+class RecordingValue:
+    """A value that records the candidates of every call."""
+
+    def __init__(self, value):
+        self.value, self.seen = value, []
+
+    def __getattr__(self, name):
+        return getattr(self.value, name)
+
+    def __call__(self, actions):
+        self.seen.append(actions.detach().clone())
+        return self.value(actions)
+
+
+@pytest.mark.parametrize("n", [3, 16, 20])
+def test_mppi_keeps_the_base_proposals_among_its_first_candidates(n):
+    rng = np.random.default_rng(0)
+    props = rng.uniform(-0.03, 0.03, (n, 16, 2)).astype(np.float32)
+    v = RecordingValue(value_fn())
+    get_planner("mppi", iterations=2, samples=16, elites=4).plan(v, props, torch.Generator().manual_seed(0))
+    first = v.seen[1]  # seen[0] is the proposal's own value before planning
+    assert len(first) == max(16, n)  # every proposal is scored, more than `samples` included
+    np.testing.assert_allclose(first[:n].numpy(), props, atol=1e-7)
+    assert len(v.seen[2]) == 16  # later iterations sample `samples` candidates around the mean
+
+
+# (c) --------------------------------------------------------------------------------------------------
+DONE_Q = "Is the first job done?"
+
+
+class ConstantProposer:
+    def __init__(self, value):
+        self.value, self.proposed = value, 0
+
+    def reset(self):
+        self.proposed = 0
+
+    def observe(self, frame, info):
+        pass
+
+    def propose(self, n, generator):
+        self.proposed += 1
+        return np.full((n, 16, 2), self.value, np.float32)
+
+
+def test_agent_switches_the_proposer_with_the_subgoal():
+    model = StubModel()
+    first = Subgoal("first", (Term(DONE_Q, True, 1.0, done=True),))
+    left, right = ConstantProposer(-0.01), ConstantProposer(0.01)
+    agent = PlanningAgent(model, TaskSpec("two", "langtable", (first, GO_RIGHT)), None,
+                          proposer=SubgoalProposers([left, right]))
+    assert np.allclose(agent.act(IMAGE), -0.01) and agent.subgoal_index == 0
+    model.done_now = True  # the zero-horizon answer flips: subgoal 1 is done, its proposer hands over
+    assert np.allclose(agent.act(IMAGE), 0.01) and agent.subgoal_index == 1
+    assert (left.proposed, right.proposed) == (1, 1) and agent.stats.subgoal_switches == [4]
+    agent.reset()
+    assert agent.proposer.index == 0 and agent.subgoal_index == 0
+
+
+class FlippingWorldModel:
+    """A stub world model: its zero-horizon answers turn to yes after ``flip_after`` frames;
+    its answers after actions rise with the first action dimension (differentiable)."""
+
+    def __init__(self, flip_after: int):
+        self.action_stats = ActionStats.from_bounds(-0.03, 0.03, dim=2)
+        self.network = torch.nn.Linear(1, 1)
+        self.flip_after, self.frames = flip_after, 0
+
+    def encode_image(self, image):
+        self.frames += 1
+        return torch.zeros(1, 4)
+
+    def score(self, image, candidates, questions, prefix_lengths=None, image_features=None):
+        a = torch.as_tensor(candidates, dtype=torch.float32)
+        prefixes = list(prefix_lengths or [a.shape[1]])
+        if a.shape[1] == 0:  # zero horizon: about the current frame
+            p = 0.99 if self.frames > self.flip_after else 0.01
+            return torch.full((len(a), len(prefixes), len(questions)), p)
+        p = torch.sigmoid(a[..., 0].mean(1) / 0.03)
+        return p[:, None, None].expand(len(a), len(prefixes), len(questions))
+
+
+@pytest.mark.parametrize("planner, settings", [(None, {}), ("gradient", {"iterations": 1})])
+def test_multistep_closed_loop_switches_subgoal_and_policy_on_zero_horizon_answers(planner, settings, tmp_path,
+                                                                                     monkeypatch):
+    from swmctl.policies.proposer import PolicyProposer
+
+    stub = FlippingWorldModel(flip_after=2)
+    monkeypatch.setattr(SemanticWorldModel, "load", staticmethod(lambda path: stub))
+    calls = []
+    propose = PolicyProposer.propose
+    monkeypatch.setattr(PolicyProposer, "propose", lambda self, n, g: calls.append(id(self)) or propose(self, n, g))
+    for i in (0, 1):
+        tiny_policy(seed=i).save(tmp_path / f"policy{i}")
+    cfg = EvalConfig(world="langtable", task=MS1, seeds=(6000,), model="stub", planner=planner,
+                     planner_settings=settings, subgoal_policies=(str(tmp_path / "policy0"), str(tmp_path / "policy1")),
+                     max_steps=16)
+    rec = evaluate(cfg, tmp_path / "ev")["per_episode"][0]
+    assert rec["steps"] == 16 and rec["subgoal_reached"] == 1
+    assert rec["subgoal_switch_steps"] == [8]  # judged done before the third chunk (after 2 frames)
+    assert len(calls) == 4 and calls[0] == calls[1] != calls[2] == calls[3]  # the second policy took over
+    saved = json.loads((tmp_path / "ev" / "eval_config.json").read_text())
+    assert saved["subgoal_policies"] == [str(tmp_path / "policy0"), str(tmp_path / "policy1")]
+
+
+def test_subgoal_policies_are_checked():
+    from swmctl.errors import SwmctlError
+
+    base = dict(world="langtable", task=MS1, seeds=(6000,), planner=None)
+    with pytest.raises(SwmctlError, match="needs a world model"):
+        EvalConfig(**base, subgoal_policies=("a", "b")).check()
+    with pytest.raises(SwmctlError, match="2 subgoal"):
+        EvalConfig(**base, model="m", subgoal_policies=("a",)).check()
+    assert "subgoal_policies" not in EvalConfig(**base, policy="p").identity()  # old evaluations still resume
