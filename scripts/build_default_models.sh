@@ -6,7 +6,8 @@
 #
 # Two lanes run side by side, one CPU thread each (LangTable; OGBench). Every step is
 # resumable: re-running the script skips finished collections and resumes trainings.
-# Measured on 2 CPU cores (2026-12-15): about 2.5 hours in all; see README "Shipped models".
+# On 2 CPU cores about 3 hours in all (the LangTable lane is the long one: ~60 min collection,
+# 60 min world model, 30 min policy; the stage times measured 2026-12-15 are in README "Shipped models").
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
 W=$(realpath -m "${1:-build/defaults}")
