@@ -469,6 +469,9 @@ def cases(fx: Path) -> list[Case]:
         add(Case("ask", f"checkpoint: {name}", ["ask", img, q, "--model", "run"],
                  lambda d, fn=fn: fn(copy(fx, "run", d) / "best")))
     add(Case("ask", "checkpoint", ["ask", img, q, "--model", "nope"]))
+    add(Case("ask", "checkpoint", ["ask", img, q, "--world", "mars"]))
+    add(Case("ask", "checkpoint", ["ask", img, q, "--world", "langtable", "--model", "run"]))
+    add(Case("ask", "checkpoint", ["ask", img, q], env={"SWMCTL_PRETRAINED": "nope"}))
     add(Case("ask", "checkpoint", ["ask", img, q, "--model", play]))
     add(Case("ask", "checkpoint", ["ask", img, q, "--model", "run"],
              lambda d: [shutil.rmtree(r / s) for r in [copy(fx, "run", d)] for s in ("best", "last")]))
@@ -554,7 +557,8 @@ def cases(fx: Path) -> list[Case]:
                                                "--set", "iterations=2", "--out", "e", "--no-progress"]))
     add(Case("eval", "names", [*eb, "--task", "fly", "--out", "e"]))
     add(Case("eval", "names", [*eb, "--planner", "bogus", "--out", "e"]))
-    add(Case("eval", "names", ["eval", "--task", "reach_blue_cube", "--no-progress"]))
+    # without --model the shipped model plans (a valid command); with no shipped set it is an error
+    add(Case("eval", "names", ["eval", "--task", "reach_blue_cube", "--no-progress"], env={"SWMCTL_PRETRAINED": "nope"}))
     add(Case("eval", "names", ["eval", "--task", "reach_blue_cube", "--policy", "nope", "--no-progress"]))
     add(Case("eval", "out path", [*eb, "--out", "afile"], lambda d: write(d / "afile", "x")))
     add(Case("eval", "out path", [*eb, "--out", "afile/e"], lambda d: write(d / "afile", "x")))
