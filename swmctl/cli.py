@@ -245,9 +245,11 @@ def eval_cmd(
     task: Optional[str] = typer.Option(None, help="Task name (see swmctl plan --help)."),
     model: Optional[Path] = typer.Option(None, help="World-model run folder (default: the shipped world model "
                                          "of the task's world)."),
-    policy: Optional[Path] = typer.Option(None, help="Base-policy run folder: its proposals start the planner "
-                                          "(or act alone with --planner none). Default when neither --model nor "
-                                          "--policy is given: the task's shipped base policy, if one is shipped."),
+    policy: Optional[list[Path]] = typer.Option(None, help="Base-policy run folder: its proposals start the "
+                                                "planner (or act alone with --planner none). Repeat it once per "
+                                                "subgoal of a multi-step task to switch policies with the subgoal. "
+                                                "Default when neither --model nor --policy is given: the task's "
+                                                "shipped base policy, if one is shipped."),
     planner: str = typer.Option("mppi", help="mppi | gradient | avd (MPPI on AVD-predicted frames, --avd) | "
                                 "idql (--policy IDQL_RUN acts alone) | none (the base policy alone)."),
     avd: Optional[Path] = typer.Option(None, help="--planner avd: the video-diffusion run ('swmctl train --kind avd')."),

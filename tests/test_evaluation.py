@@ -191,3 +191,29 @@ def test_bench_speed_times_the_planners_and_batched_equals_naive(tiny_model):
     assert res["planners"]["gradient"]["model_calls"] == 13  # encoding + proposal + 10 steps + last step
     sc = res["scoring"]
     assert sc["rows"] == 16 * 2 * 2 and sc["max_abs_diff"] < 1e-5 and sc["speedup"] > 1
+
+
+def test_eval_takes_one_policy_per_subgoal_of_a_multistep_task(tiny_model, tmp_path, monkeypatch, capsys):
+    from test_policy_diffusion import tiny_policy
+
+    from swmctl.cli import main
+
+    ms = "push_red_pentagon_to_blue_moon_then_yellow_pentagon_to_red_moon"
+    for i in (0, 1):
+        tiny_policy(seed=i).save(tmp_path / f"p{i}")
+    base = ["swmctl", "eval", "--task", ms, "--model", str(tiny_model), "--planner", "none", "--seeds", "6000",
+            "--max-steps", "8", "--videos", "0", "--no-progress", "--no-report"]
+    monkeypatch.setattr(sys, "argv", [*base, "--policy", str(tmp_path / "p0"), "--policy", str(tmp_path / "p1"),
+                                      "--out", str(tmp_path / "ev")])
+    main()
+    saved = json.loads((tmp_path / "ev" / "eval_config.json").read_text())
+    assert saved["subgoal_policies"] == [str(tmp_path / "p0"), str(tmp_path / "p1")] and saved["policy"] is None
+    assert "policy" in capsys.readouterr().out
+    for extra, msg in ((["--policy", str(tmp_path / "p0"), "--policy", str(tmp_path / "p1"), "--policy",
+                         str(tmp_path / "p0")], "2 subgoal"),
+                       (["--policy", str(tmp_path / "p0"), "--policy", str(tmp_path / "p1"), "--proposals", "4"],
+                        "--proposals 1")):
+        monkeypatch.setattr(sys, "argv", [*base, *extra, "--out", str(tmp_path / "bad")])
+        with pytest.raises(SystemExit) as e:
+            main()
+        assert e.value.code == 2 and msg in capsys.readouterr().err

@@ -108,7 +108,7 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
         console.print(f"  p(desired) after all {horizon} actions = {p:.3f}  {q}", highlight=False)
 
 
-def run_eval(task: str | None, model: Path | None, policy: Path | None, planner: str | None, seeds: str,
+def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path] | None, planner: str | None, seeds: str,
              ood: bool, out: Path | None, workers: int, videos: int, settings: Sequence[str] | None,
              execute: int, horizon: int, subchunk: int, proposals: int, max_steps: int | None,
              progress: bool, json_out: bool, report: bool = True, avd: Path | None = None) -> dict[str, Any]:
@@ -118,13 +118,29 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
 
     if task is None:
         raise SwmctlError("swmctl eval needs --task TASK")
+    # --policy once: one base policy; once per subgoal of a multi-step task: switched with the subgoal
+    policies = [] if policy is None else [policy] if isinstance(policy, (str, Path)) else list(policy)
+    policy = policies[0] if len(policies) == 1 else None
+    subgoal_policies: tuple[str, ...] = ()
+    if len(policies) > 1:
+        if proposals != 1 or planner == "idql":
+            raise SwmctlError("one --policy per subgoal goes with --proposals 1 and a planner other than idql")
+        from swmctl.policies.proposer import resolve_policy_checkpoint
+
+        subgoal_policies = tuple(str(resolve_policy_checkpoint(p)) for p in policies)
+        if model is None and planner not in (None, "none"):
+            model = shipped_default(f"{_world_of(None, Path(subgoal_policies[0]))} world model",
+                                    default_world_model(_world_of(None, Path(subgoal_policies[0]))))
+        if model is None:
+            raise SwmctlError("one --policy per subgoal needs --model RUN_DIR: its zero-horizon answers switch them")
     check_chunk_options(horizon, subchunk, execute)
     validate.count("--proposals", proposals)
     validate.optional(validate.count, "--max-steps", max_steps)
     if planner in (None, "none") and settings:
         raise SwmctlError("--set applies to a planner, not to --planner none")
     seed_list = parse_seed_spec(seeds)
-    model, policy = eval_defaults(task, model, policy, planner)
+    if not subgoal_policies:
+        model, policy = eval_defaults(task, model, policy, planner)
     if proposals != 1 and policy is None:
         raise SwmctlError("--proposals applies with --policy RUN_DIR (base-policy samples) only")
     ckpt = resolve_checkpoint(model) if model is not None else None
@@ -132,7 +148,7 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
         from swmctl.policies.proposer import resolve_policy_checkpoint
 
         policy = resolve_policy_checkpoint(policy)
-    world = _world_of(ckpt, policy)
+    world = _world_of(ckpt, policy if policy is not None or not subgoal_policies else Path(subgoal_policies[0]))
     name = None if planner in (None, "none") else planner
     out = Path(out) if out is not None else Path("eval") / f"{task}{'_ood' if ood else ''}_{name or 'policy'}"
     if avd is not None and name != "avd":
@@ -157,7 +173,8 @@ def run_eval(task: str | None, model: Path | None, policy: Path | None, planner:
             chosen = eval_settings(avd, chosen, out)
         get_planner(name, **chosen)  # validate before any worker starts
     cfg = EvalConfig(world=world, task=task, seeds=tuple(seed_list), model=str(ckpt) if ckpt else None,
-                     policy=str(policy) if policy else None, planner=name, planner_settings=chosen,
+                     policy=str(policy) if policy else None, subgoal_policies=subgoal_policies,
+                     planner=name, planner_settings=chosen,
                      ood=ood, horizon=horizon, subchunk=subchunk, execute=execute, proposals=proposals,
                      max_steps=max_steps)
     check_out_folder(out, "evaluation")
@@ -259,7 +276,8 @@ def print_eval_table(infos: Sequence[dict[str, Any]], title: str = "eval") -> No
         table.add_column(col)
     for info in infos:
         c, a = info["config"], info["aggregated"]
-        agent = (c["planner"] or "policy") + (" + policy" if c["planner"] not in (None, "idql") and c["policy"] else "")
+        with_policy = c["policy"] or c.get("subgoal_policies")
+        agent = (c["planner"] or "policy") + (" + policy" if c["planner"] not in (None, "idql") and with_policy else "")
         lo, hi = a["ci95"]
         table.add_row(c["task"], "yes" if c["ood"] else "no", agent, f"{a['pc_success']:.1f}%",
                       f"[{lo:.1f}, {hi:.1f}]", str(a["episodes"]),
