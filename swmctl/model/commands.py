@@ -189,8 +189,11 @@ def run_ask(image: Path | None, questions: Sequence[str] | None, actions: Path |
         raise SwmctlError("usage: swmctl ask IMAGE QUESTION [QUESTION ...] [--actions a.npy] [--model RUN_DIR]")
     if world is not None and model is not None:
         raise SwmctlError("--world picks a shipped world model: give --world or --model, not both")
-    if world is not None and world not in ("langtable", "ogbench"):
-        raise SwmctlError(f"--world must be langtable or ogbench, got {world!r}")
+    if world is not None:
+        from swmctl.envs import WORLD_MODULES
+
+        if world not in WORLD_MODULES:
+            raise SwmctlError(f"--world must be one of {', '.join(sorted(WORLD_MODULES))}, got {world!r}")
     img = load_image(image)  # cheap checks before loading the model
     acts = load_actions(actions)
     if model is None:  # the shipped model of the image's world

@@ -120,35 +120,25 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
         raise SwmctlError("swmctl eval needs --task TASK")
     # --policy once: one base policy; once per subgoal of a multi-step task: switched with the subgoal
     policies = [] if policy is None else [policy] if isinstance(policy, (str, Path)) else list(policy)
-    policy = policies[0] if len(policies) == 1 else None
-    subgoal_policies: tuple[str, ...] = ()
-    if len(policies) > 1:
-        if proposals != 1 or planner == "idql":
-            raise SwmctlError("one --policy per subgoal goes with --proposals 1 and a planner other than idql")
-        from swmctl.policies.proposer import resolve_policy_checkpoint
-
-        subgoal_policies = tuple(str(resolve_policy_checkpoint(p)) for p in policies)
-        if model is None and planner not in (None, "none"):
-            model = shipped_default(f"{_world_of(None, Path(subgoal_policies[0]))} world model",
-                                    default_world_model(_world_of(None, Path(subgoal_policies[0]))))
-        if model is None:
-            raise SwmctlError("one --policy per subgoal needs --model RUN_DIR: its zero-horizon answers switch them")
+    if len(policies) > 1 and (proposals != 1 or planner == "idql"):
+        raise SwmctlError("one --policy per subgoal goes with --proposals 1 and a planner other than idql")
     check_chunk_options(horizon, subchunk, execute)
     validate.count("--proposals", proposals)
     validate.optional(validate.count, "--max-steps", max_steps)
     if planner in (None, "none") and settings:
         raise SwmctlError("--set applies to a planner, not to --planner none")
     seed_list = parse_seed_spec(seeds)
-    if not subgoal_policies:
-        model, policy = eval_defaults(task, model, policy, planner)
-    if proposals != 1 and policy is None:
+    # the first policy stands for all of them here: the world model comes from its world
+    model, first = eval_defaults(task, model, policies[0] if policies else None, planner)
+    if proposals != 1 and first is None:
         raise SwmctlError("--proposals applies with --policy RUN_DIR (base-policy samples) only")
     ckpt = resolve_checkpoint(model) if model is not None else None
-    if policy is not None:
-        from swmctl.policies.proposer import resolve_policy_checkpoint
+    from swmctl.policies.proposer import resolve_policy_checkpoint
 
-        policy = resolve_policy_checkpoint(policy)
-    world = _world_of(ckpt, policy if policy is not None or not subgoal_policies else Path(subgoal_policies[0]))
+    resolved = [resolve_policy_checkpoint(p) for p in (policies or ([first] if first is not None else []))]
+    policy = resolved[0] if len(resolved) == 1 else None
+    subgoal_policies = tuple(str(p) for p in resolved) if len(resolved) > 1 else ()
+    world = _world_of(ckpt, resolved[0] if resolved else None)
     name = None if planner in (None, "none") else planner
     out = Path(out) if out is not None else Path("eval") / f"{task}{'_ood' if ood else ''}_{name or 'policy'}"
     if avd is not None and name != "avd":
