@@ -159,6 +159,9 @@ def run_eval_only(model: Path | None, saqa: Path | None, json_out: bool) -> None
             t.add_row(f, f"{rep.per_family[f]:.3f}", f"{rep.per_family_balanced[f]:.3f}")
         console.print(t)
         console.print("per horizon: " + ", ".join(f"{k} {v:.3f}" for k, v in rep.per_bucket.items()))
+        if rep.per_novelty:
+            console.print("by what the question names: " + ", ".join(
+                f"{k} {v:.3f} ({rep.novelty_rows[k]} rows)" for k, v in rep.per_novelty.items()))
 
 
 def _print_ranking(console: Console, split: str, rep: Any) -> None:

@@ -26,6 +26,8 @@ import torch
 import torch.nn as nn
 from transformers import PretrainedConfig, PreTrainedModel
 
+from swmctl.model import colour_prior
+
 
 class EmbeddedSWMConfig(PretrainedConfig):
     model_type = "swm_embedded"
@@ -34,8 +36,16 @@ class EmbeddedSWMConfig(PretrainedConfig):
                  image_size: tuple[int, int] = (90, 160), d_model: int = 64, conv_channels: int = 64,
                  question_layers: int = 2, dynamics_layers: int = 2, n_heads: int = 4, n_roles: int = 2,
                  max_question_len: int = 32, head_hidden: int = 256, n_answers: int = 2,
-                 pad_token_id: int = 0, compositional_roles: bool = False, action_path: bool = False, **kwargs):
+                 pad_token_id: int = 0, compositional_roles: bool = False, action_path: bool = False,
+                 colour_prior: bool = False, colour_bins: int = 24, hue_token_ids: list[int] | None = None,
+                 **kwargs):
         self.vocab_size = vocab_size
+        # Colour words mean their RGB value (swmctl.model.colour_prior): hue tokens share one learned
+        # embedding, and a role's attention logits gain a fixed hue match between its colour word
+        # and each pixel, so colours no training question named are still found.
+        self.colour_prior = colour_prior
+        self.colour_bins = colour_bins
+        self.hue_token_ids = list(hue_token_ids) if hue_token_ids is not None else None
         # Role vectors as attention-weighted sums of the (context-free) word embeddings instead of
         # the question transformer's outputs: a role's query is then linear in its words, so the
         # attention logits of "blue star" are those of "blue" plus those of "star", and colour /
@@ -100,9 +110,33 @@ class QuestionEncoder(nn.Module):
                                              enable_nested_tensor=False)
         self.roles = nn.Parameter(torch.randn(cfg.n_roles, d) * 0.5)
         self.compositional = bool(getattr(cfg, "compositional_roles", False))
+        self.colour_prior = bool(getattr(cfg, "colour_prior", False))
+        if self.colour_prior:
+            hue_ids = getattr(cfg, "hue_token_ids", None)
+            if not hue_ids or len(hue_ids) != cfg.colour_bins:
+                raise ValueError(f"colour_prior needs hue_token_ids for {cfg.colour_bins} bins")
+            # token id -> bin (-1: not a colour word); the learned path sees every hue as hue00
+            bin_of = torch.full((cfg.vocab_size,), -1, dtype=torch.long)
+            bin_of[torch.tensor(hue_ids)] = torch.arange(cfg.colour_bins)
+            table = torch.zeros(cfg.vocab_size, cfg.colour_bins)
+            table[torch.tensor(hue_ids)] = colour_prior.word_weights(cfg.colour_bins)
+            # persistent: from_pretrained leaves non-persistent buffers uninitialised
+            self.register_buffer("bin_of", bin_of)
+            self.register_buffer("hue_table", table)
+            self.shared_hue_id = int(hue_ids[0])
 
-    def forward(self, ids: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def learned_ids(self, ids: torch.Tensor) -> torch.Tensor:
+        """``ids`` with every hue token replaced by one shared id (the colour prior's learned path)."""
+        if not self.colour_prior:
+            return ids
+        return torch.where(self.bin_of[ids] >= 0, torch.full_like(ids, self.shared_hue_id), ids)
+
+    def forward(self, ids: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Question vector (Q, d), role vectors (Q, R, d) and, with the colour prior, each role's
+        colour as weights over the hue bins (Q, R, bins): its attention over the hue tokens."""
         pad = ~mask
+        raw = ids
+        ids = self.learned_ids(ids)
         words = self.embed(ids)
         x = self.encoder(words + self.pos(torch.arange(ids.shape[1], device=ids.device)), src_key_padding_mask=pad)
         att = torch.einsum("rd,qld->qrl", self.roles, x) / math.sqrt(x.shape[-1])
@@ -110,7 +144,8 @@ class QuestionEncoder(nn.Module):
         roles = torch.einsum("qrl,qld->qrd", att, words if self.compositional else x)
         keep = mask.unsqueeze(-1).to(x.dtype)
         q = (x * keep).sum(1) / keep.sum(1).clamp(min=1.0)
-        return q, roles
+        colours = torch.einsum("qrl,qlk->qrk", att, self.hue_table[raw]) if self.colour_prior else None
+        return q, roles, colours
 
 
 class EmbeddedSWM(PreTrainedModel):
@@ -127,6 +162,8 @@ class EmbeddedSWM(PreTrainedModel):
         self.question_encoder = QuestionEncoder(config)
         self.role_query = nn.Linear(d, d)
         self.robot_query = nn.Parameter(torch.randn(d) * 0.5)
+        # the colour prior's one learned number: how much a hue match adds to a role's attention logit
+        self.colour_log_scale = nn.Parameter(torch.tensor(math.log(20.0))) if config.colour_prior else None
         self.object_in = nn.Linear(d + 2, d)
         self.action_projector = nn.Linear(config.action_dim, d)  # one token per action (the paper's P)
         self.path_projector = nn.Linear(config.action_dim, d) if getattr(config, "action_path", False) else None
@@ -155,7 +192,11 @@ class EmbeddedSWM(PreTrainedModel):
     def encode_image(self, pixel_values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, 3, H, W) in [0, 1] -> keys and values (B, d, h, w)."""
         f = self.image_encoder(pixel_values)
-        return self.key(f), self.value(f)
+        keys = self.key(f)
+        if self.colour_log_scale is not None:  # fixed hue features as extra key channels
+            hues = colour_prior.pixel_features(pixel_values, tuple(keys.shape[2:]), self.config.colour_bins)
+            keys = torch.cat([keys, hues], 1)
+        return keys, self.value(f)
 
     @staticmethod
     def _attend(keys: torch.Tensor, values: torch.Tensor, queries: torch.Tensor, image_index: torch.Tensor,
@@ -168,14 +209,15 @@ class EmbeddedSWM(PreTrainedModel):
         and expected positions (Q, R, 2), and with ``return_weights`` also the softmax weights
         (Q, R, h*w) that produced them (the same tensor, so the outputs do not change).
         """
-        b, d, h, w = keys.shape
+        b, _, h, w = keys.shape
+        d = values.shape[1]  # keys may carry extra fixed channels (the colour prior's hues)
         qn, r, _ = queries.shape
         counts = torch.bincount(image_index, minlength=b)
         offsets = torch.cumsum(counts, 0) - counts
         order = torch.argsort(image_index, stable=True)
         img = image_index[order]
         slot = torch.arange(qn, device=keys.device) - offsets[img]
-        grouped = queries.new_zeros(b, int(counts.max()) if qn else 0, r, d)
+        grouped = queries.new_zeros(b, int(counts.max()) if qn else 0, r, queries.shape[-1])
         grouped[img, slot] = queries[order]
         grouped = grouped.flatten(1, 2)  # (B, K*R, d)
         weights = (torch.einsum("bkd,bdn->bkn", grouped, keys.flatten(2)) / math.sqrt(d)).softmax(-1)
@@ -203,8 +245,12 @@ class EmbeddedSWM(PreTrainedModel):
         query's and the robot query's softmax weights over the feature map (each sums to 1).
         """
         keys, values = image_features
-        q, roles = self.question_encoder(input_ids, attention_mask.bool())
+        q, roles, colours = self.question_encoder(input_ids, attention_mask.bool())
         queries = torch.cat([self.role_query(roles), self.robot_query.expand(q.shape[0], 1, -1)], 1)
+        if colours is not None:  # logit += scale * <role colour, pixel hues> (the robot has no colour)
+            scale = self.colour_log_scale.exp() * math.sqrt(self.config.d_model)
+            colours = torch.cat([colours, colours.new_zeros(colours.shape[0], 1, colours.shape[2])], 1)
+            queries = torch.cat([queries, scale * colours], -1)
         attended = self._attend(keys, values, queries, image_index, return_weights=return_attention)
         pooled, now = attended[0], attended[1]  # (Q, n_obj, d), (Q, n_obj, 2)
         n_obj = queries.shape[1]
@@ -224,7 +270,7 @@ class EmbeddedSWM(PreTrainedModel):
                        (now[:, :1] - now[:, 1:2]).flatten(1) if n_obj > 2 else now.new_zeros(qn, 0),
                        (future[:, :1] - future[:, 1:2]).flatten(1) if n_obj > 2 else now.new_zeros(qn, 0),
                        rel_now.flatten(1), rel_future.flatten(1)], -1)
-        gates = (self.word_gate(input_ids) * attention_mask.unsqueeze(-1).to(q.dtype)).sum(1)
+        gates = (self.word_gate(self.question_encoder.learned_ids(input_ids)) * attention_mask.unsqueeze(-1).to(q.dtype)).sum(1)
         gamma, beta = (self.film(q) + gates).chunk(2, -1)
         h = self.head_in(x) * gamma + beta
         result = {"logits": self.head(h), "object_now": now, "object_future": future,

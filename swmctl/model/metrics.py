@@ -40,6 +40,9 @@ class QAReport:
     per_family_balanced: dict[str, float] = field(default_factory=dict)
     per_bucket: dict[str, float] = field(default_factory=dict)
     yes_rate: float = 0.0
+    # LangTable: accuracy (and row count) by what the question names that training never showed
+    per_novelty: dict[str, float] = field(default_factory=dict)
+    novelty_rows: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -64,6 +67,33 @@ def report(p_yes: np.ndarray, labels: np.ndarray, families: np.ndarray, horizons
                     per_family_balanced=per_fam_bal, per_bucket=per_bucket, yes_rate=float(labels.mean()))
 
 
+def question_novelty(question: str) -> str:
+    """What a LangTable question names that the training block set never showed:
+    ``unseen colour`` (a block of a colour no training block has: purple), ``new pairing`` (a
+    trained colour on a trained shape, in a pair that is not a training block), ``training
+    blocks``, or ``no block`` (questions about the peg alone)."""
+    from swmctl.envs.langtable.blocks import BLOCK_SETS, COLORS, SHAPES, color_of
+
+    import re
+
+    pairs = re.findall(rf"\b({'|'.join(COLORS)}) ({'|'.join(SHAPES)})\b", question.lower())
+    if not pairs:
+        return "no block"
+    trained = set(BLOCK_SETS["train"])
+    colours = {color_of(b) for b in trained}
+    if any(c not in colours for c, _ in pairs):
+        return "unseen colour"
+    if any(f"{c}_{s}" not in trained for c, s in pairs):
+        return "new pairing"
+    return "training blocks"
+
+
+def novelty_report(correct: np.ndarray, questions: list[str]) -> tuple[dict[str, float], dict[str, int]]:
+    kinds = np.array([question_novelty(q) for q in questions], dtype=object)
+    acc = {k: float(correct[kinds == k].mean()) for k in sorted(set(kinds.tolist()))}
+    return acc, {k: int((kinds == k).sum()) for k in acc}
+
+
 @torch.no_grad()
 def evaluate(model: SemanticWorldModel, ds: SaqaDataset, max_rows: int = 4096, seed: int = 0,
              questions_per_image: int = 8) -> QAReport:
@@ -84,8 +114,9 @@ def evaluate(model: SemanticWorldModel, ds: SaqaDataset, max_rows: int = 4096, s
     cuts = np.flatnonzero(np.diff(key)) + 1
     groups = np.split(rows, cuts)
     model.network.eval()
-    p_all, y_all, f_all, h_all = [], [], [], []
+    p_all, y_all, f_all, h_all, q_all = [], [], [], [], []
     for i in range(0, len(groups), 64):
+        q_all.extend(str(ds.table["question"][int(r)].as_py()) for g in groups[i:i + 64] for r in g)
         b = batcher.make_batch(groups[i:i + 64]).to(model.device)
         out = model.network(model.network.encode_image(b.pixel_values), b.image_index, b.input_ids,
                             b.attention_mask, b.actions, b.action_mask)
@@ -93,7 +124,11 @@ def evaluate(model: SemanticWorldModel, ds: SaqaDataset, max_rows: int = 4096, s
         y_all.append(b.labels.cpu().numpy().astype(bool))
         f_all.extend(b.families)
         h_all.append(b.horizons.cpu().numpy())
-    return report(np.concatenate(p_all), np.concatenate(y_all), np.array(f_all, dtype=object), np.concatenate(h_all))
+    p, y = np.concatenate(p_all), np.concatenate(y_all)
+    rep = report(p, y, np.array(f_all, dtype=object), np.concatenate(h_all))
+    if model.world == "langtable":
+        rep.per_novelty, rep.novelty_rows = novelty_report((p >= 0.5) == y, q_all)
+    return rep
 
 
 # --- ranking of action chunks from one start (counterfactual branch groups) -----------------------

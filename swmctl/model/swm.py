@@ -32,7 +32,7 @@ from swmctl.model.batching import Batch, resize_frames
 from swmctl.model.embedded import EmbeddedSWM, EmbeddedSWMConfig
 from swmctl.model.paligemma import PaliGemmaSWM, from_base, load_network
 from swmctl.model.checkpoint import check_checkpoint
-from swmctl.model.tokenizer import build_tokenizer, load_tokenizer
+from swmctl.model.tokenizer import build_tokenizer, hue_token_ids, load_tokenizer
 from swmctl.utils.io import atomic_dir
 
 hf_logging.disable_progress_bar()  # no "Loading weights" bars in CLI output
@@ -87,7 +87,10 @@ class SemanticWorldModel:
             return cls(network, ptok, action_stats, world, source_image_size, base_model=str(base_model))
         if lora:
             raise SwmctlError("LoRA needs a PaliGemma base model (--base-model PATH)")
-        tok = build_tokenizer(questions)
+        colour_bins = int(config.get("colour_bins", 24)) if config.get("colour_prior") else 0
+        tok = build_tokenizer(questions, colour_bins=colour_bins)
+        if colour_bins:
+            config = {**config, "hue_token_ids": hue_token_ids(tok, colour_bins)}
         cfg = EmbeddedSWMConfig(vocab_size=len(tok), action_dim=action_stats.dim, pad_token_id=tok.pad_token_id,
                                 **config)
         return cls(EmbeddedSWM(cfg), tok, action_stats, world, source_image_size)

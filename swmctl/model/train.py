@@ -15,10 +15,11 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
 import torch
 import yaml
 
@@ -26,6 +27,7 @@ from swmctl.data.saqa import SaqaDataset
 from swmctl.errors import SwmctlError
 from swmctl.model.actions import ActionStats
 from swmctl.model.batching import GroupedBatcher
+from swmctl.model.colour_prior import rotate_hues
 from swmctl.model.metrics import QAReport, RankReport, evaluate, evaluate_ranking
 from swmctl.model.paligemma import check_base_model
 from swmctl.model.swm import SemanticWorldModel
@@ -54,6 +56,9 @@ class TrainConfig:
     rank_weight: float = 1.0  # pairwise ranking loss between branches of one start and question
     branch_group_prob: float = 0.5  # share of a batch's frames drawn as whole branch question groups
     rank_eval_groups: int = 1000  # held-out branch question groups for the AUC logged at each eval
+    # Share of training frames whose hues (and their questions' hue tokens) are turned together
+    # (swmctl.model.colour_prior.rotate_hues); needs model: {colour_prior: true}.
+    hue_augment: float = 0.0
     grad_clip: float = 1.0
     eval_every: int = 500
     eval_rows: int = 4096
@@ -78,6 +83,8 @@ class TrainConfig:
                 raise SwmctlError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not (self.lr > 0 and math.isfinite(self.lr)):
             raise SwmctlError(f"lr must be a positive number, got {self.lr}")
+        if not 0.0 <= float(self.hue_augment) <= 1.0:
+            raise SwmctlError(f"hue_augment must be a probability in [0, 1], got {self.hue_augment}")
         if self.max_minutes <= 0:
             raise SwmctlError(f"max_minutes must be > 0, got {self.max_minutes}")
         check_train_numbers(self)
@@ -169,6 +176,12 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
                              branch_group_prob=cfg.branch_group_prob)
     if resume and (step >= cfg.max_steps or elapsed0 >= cfg.max_minutes * 60):
         return {"step": step, "elapsed_s": elapsed0, "budget_spent": True}
+    hue_ids = None
+    if cfg.hue_augment:
+        if not getattr(model.config, "colour_prior", False):
+            raise SwmctlError("hue_augment needs the colour prior (model: {colour_prior: true})")
+        hue_ids = torch.tensor(model.config.hue_token_ids)
+    hue_rng = np.random.default_rng(cfg.seed * 7919 + step)
     clock = CheckpointClock(elapsed0, cfg.first_checkpoint_minutes * 60, cfg.checkpoint_minutes * 60)
     stopping = should_stop or (lambda: False)
     t0 = time.perf_counter()
@@ -176,6 +189,10 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
     record: dict[str, Any] = {}
     while step < cfg.max_steps and elapsed0 + (time.perf_counter() - t0) < cfg.max_minutes * 60 and not stopping():
         batch = batcher.next().to(acc.device)
+        if hue_ids is not None:
+            pixels, ids = rotate_hues(batch.pixel_values, batch.input_ids, batch.image_index, hue_ids,
+                                      cfg.hue_augment, hue_rng, model.config.colour_bins)
+            batch = replace(batch, pixel_values=pixels, input_ids=ids)
         lr = cfg.lr * lr_factor(cfg, step, elapsed0 + time.perf_counter() - t0)
         for group in opt.param_groups:
             group["lr"] = lr
