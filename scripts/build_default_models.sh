@@ -34,6 +34,10 @@ langtable_lane() {
       --no-progress
   swmctl train --saqa lt_saqa --out lt_swm --config "$CFG/swm_langtable.yaml"
   swmctl train --eval-only --model lt_swm --saqa lt_saqa --json > lt_swm_eval.json
+  # the OOD block set, never trained on: 50 play episodes with branches, all OOD-test rows
+  swmctl collect --env langtable --policy play --ood --seeds 250-299 --branches 8 --branch-every 8 --out lt_br_play_ood
+  [ -f lt_saqa_ood/meta.json ] || swmctl make-saqa lt_br_play_ood --out lt_saqa_ood --test-seeds 250-299 --no-progress
+  swmctl train --eval-only --model lt_swm --saqa lt_saqa_ood --json > lt_swm_eval_ood.json
   # the base policy of push_red_moon_to_blue_cube: 300 expert demonstrations
   swmctl collect --env langtable --policy expert --task push_red_moon_to_blue_cube --seeds 0-299 \
       --out lt_expert_push_red_moon_to_blue_cube
@@ -66,6 +70,12 @@ wait $og
 cd "$W"
 swmctl eval --task reach_blue_cube --model lt_swm --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_lt_reach_blue_cube
+swmctl eval --task separate_green_star --model lt_swm --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+    --no-report --no-progress --out eval_lt_separate_green_star
+for t in reach_purple_cube separate_green_moon; do
+  swmctl eval --task $t --ood --model lt_swm --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+      --no-report --no-progress --out eval_lt_ood_$t
+done
 swmctl eval --task reach_red --model og_swm --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_og_reach_red
 swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --planner none \
@@ -74,7 +84,9 @@ swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --plan
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy
 
 SHIP="python $HERE/ship_checkpoint.py"
-$SHIP lt_swm/best swm_langtable --eval-only lt_swm_eval.json --eval eval_lt_reach_blue_cube \
+$SHIP lt_swm/best swm_langtable --eval-only lt_swm_eval.json --eval-only lt_swm_eval_ood.json \
+    --eval eval_lt_reach_blue_cube --eval eval_lt_separate_green_star \
+    --eval eval_lt_ood_reach_purple_cube --eval eval_lt_ood_separate_green_moon \
     --note "data: scripts/build_default_models.sh (LangTable lane), seeds 0-99; held out: seeds 25-29,35-39,50-59,90-99" \
     --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread"
 $SHIP og_swm/best swm_ogbench --eval-only og_swm_eval.json --eval eval_og_reach_red \
