@@ -35,8 +35,8 @@ langtable_lane() {
   swmctl train --saqa lt_saqa --out lt_swm --config "$CFG/swm_langtable.yaml"
   swmctl train --eval-only --model lt_swm --saqa lt_saqa --json > lt_swm_eval.json
   # the OOD block set, never trained on: 50 play episodes with branches, all OOD-test rows
-  swmctl collect --env langtable --policy play --ood --seeds 250-299 --branches 8 --branch-every 8 --out lt_br_play_ood
-  [ -f lt_saqa_ood/meta.json ] || swmctl make-saqa lt_br_play_ood --out lt_saqa_ood --test-seeds 250-299 --no-progress
+  swmctl collect --env langtable --policy play --ood --seeds 250-299 --branches 8 --branch-every 8 --out lt_ood_br_play
+  [ -f lt_saqa_ood/meta.json ] || swmctl make-saqa lt_ood_br_play --out lt_saqa_ood --test-seeds 250-299 --no-progress
   swmctl train --eval-only --model lt_swm --saqa lt_saqa_ood --json > lt_swm_eval_ood.json
   # the base policy of push_red_moon_to_blue_cube: 300 expert demonstrations
   swmctl collect --env langtable --policy expert --task push_red_moon_to_blue_cube --seeds 0-299 \
