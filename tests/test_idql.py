@@ -189,3 +189,22 @@ def test_input_errors_are_one_line(store, tmp_path):
         with pytest.raises(SwmctlError, match=msg) as e:
             fn()
         assert "\n" not in str(e.value)
+
+
+def test_q_ranking_benchmark(store, tmp_path, capsys):
+    import json
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import idql_q_ranking
+
+    assert idql_q_ranking.rank_auc(np.array([3.0, 2.0]), np.array([1.0, 2.0])) == pytest.approx(0.875)
+    assert idql_q_ranking.rank_auc(np.array([1.0]), np.array([])) is None
+    tiny_agent().save(tmp_path / "agent")
+    assert idql_q_ranking.main(["--idql", str(tmp_path / "agent"), "--data", str(store), "--chunks", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["episodes"]["successful"] + out["episodes"]["failed"] == 10 and out["chunk"] == 8
+    if out["auc_first"] is not None:
+        assert 0.0 <= out["auc_first"] <= 1.0
+    assert idql_q_ranking.main(["--idql", str(tmp_path / "missing"), "--data", str(store)]) == 2
