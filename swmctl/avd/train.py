@@ -106,7 +106,7 @@ def train_avd(data_dirs: Sequence[str | os.PathLike], out_dir: str | os.PathLike
     t_start = time.perf_counter()
     losses: list[float] = []
     record: dict[str, Any] = {}
-    saved_step = step
+    saved_step = step0 = step  # step0: where this process started (a resumed run's rate counts its own steps)
 
     def evaluate(elapsed: float) -> None:
         nonlocal saved_step
@@ -128,7 +128,7 @@ def train_avd(data_dirs: Sequence[str | os.PathLike], out_dir: str | os.PathLike
             f.write(json.dumps(record) + "\n")
 
     interrupted = False
-    with _stop_requests() as stop_requested, _ProgressBar(progress, budget, cfg.max_steps) as bar:
+    with _stop_requests() as stop_requested, _ProgressBar(progress, budget, cfg.max_steps, "train AVD") as bar:
         while step < cfg.max_steps and elapsed0 + (time.perf_counter() - t_start) < budget:
             if stop_requested():
                 interrupted = True
@@ -146,7 +146,8 @@ def train_avd(data_dirs: Sequence[str | os.PathLike], out_dir: str | os.PathLike
             step += 1
             losses.append(loss.item())
             elapsed = elapsed0 + time.perf_counter() - t_start
-            rec = {"step": step, "loss": losses[-1], "elapsed_s": elapsed, "samples_per_s": 0.0}
+            rec = {"step": step, "loss": losses[-1], "elapsed_s": elapsed,
+                   "samples_per_s": (step - step0) * cfg.batch_size / max(time.perf_counter() - t_start, 1e-9)}
             if step % cfg.eval_every == 0 or step >= cfg.max_steps or elapsed >= budget:
                 evaluate(elapsed)
                 rec.update({"val_loss": record["val_loss"], "best_val_loss": None})

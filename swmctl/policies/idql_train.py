@@ -204,6 +204,7 @@ def train_idql(data_dirs: Sequence[str | os.PathLike], task: str, out_dir: str |
 
     budget = cfg.max_minutes * 60
     t_start = time.perf_counter()
+    step0 = step  # a resumed run's rate counts this process's steps only
     window: dict[str, list[float]] = {"bc_loss": [], "v_loss": [], "q_loss": []}
     record: dict[str, Any] = {}
     saved_step = step
@@ -223,7 +224,7 @@ def train_idql(data_dirs: Sequence[str | os.PathLike], task: str, out_dir: str |
 
     interrupted = False
     n_train = len(train_data.windows)
-    with _stop_requests() as stop_requested, _ProgressBar(progress, budget, cfg.max_steps) as bar:
+    with _stop_requests() as stop_requested, _ProgressBar(progress, budget, cfg.max_steps, "train IDQL") as bar:
         while step < cfg.max_steps and elapsed0 + (time.perf_counter() - t_start) < budget:
             if stop_requested():
                 interrupted = True
@@ -253,7 +254,8 @@ def train_idql(data_dirs: Sequence[str | os.PathLike], task: str, out_dir: str |
             for k, v in (("bc_loss", bc), ("v_loss", v_loss), ("q_loss", q_loss)):
                 window[k].append(v.item())
             elapsed = elapsed0 + time.perf_counter() - t_start
-            rec = {"step": step, "elapsed_s": elapsed, "loss": window["bc_loss"][-1], "samples_per_s": 0.0,
+            rec = {"step": step, "elapsed_s": elapsed, "loss": window["bc_loss"][-1],
+                   "samples_per_s": (step - step0) * cfg.batch_size / max(time.perf_counter() - t_start, 1e-9),
                    "v_loss": window["v_loss"][-1], "q_loss": window["q_loss"][-1]}
             if step % cfg.eval_every == 0 or step >= cfg.max_steps or elapsed >= budget:
                 evaluate(elapsed)

@@ -151,9 +151,9 @@ _stop_requests = stop_requests  # shared with the world-model trainer (swmctl.ut
 
 
 class _ProgressBar:
-    def __init__(self, enabled: bool, budget_s: float, max_steps: int):
+    def __init__(self, enabled: bool, budget_s: float, max_steps: int, label: str = "train policy"):
         self.enabled, self.budget_s, self.max_steps = enabled, budget_s, max_steps
-        self.progress = Progress(TextColumn("[bold]train policy"), BarColumn(), TextColumn("{task.fields[info]}"),
+        self.progress = Progress(TextColumn(f"[bold]{label}"), BarColumn(), TextColumn("{task.fields[info]}"),
                                  TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
                                  console=Console(stderr=True)) if enabled else None
         self.task: Any = None
