@@ -27,7 +27,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 
 def ssim(a: np.ndarray, b: np.ndarray) -> float:
@@ -49,9 +48,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
 
-    from swmctl.avd.model import AVDModel, resolve_avd_checkpoint
+    from swmctl.avd.model import AVDModel, resolve_avd_checkpoint, to_uint8
     from swmctl.avd.train import psnr
     from swmctl.data.saqa import SaqaDataset
+    from swmctl.model.batching import start_frame_keys
     from swmctl.errors import SwmctlError
     from swmctl.model.commands import resolve_checkpoint
     from swmctl.model.swm import SemanticWorldModel
@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     if len(rows) == 0:
         print(f"error: no {args.split} rows of horizon {chunk} about a state in {args.saqa}", file=sys.stderr)
         return 2
-    key = (ds.collections[rows].astype(np.int64) << 40) | (ds.seeds[rows].astype(np.int64) << 16) | ds.starts[rows]
+    key = start_frame_keys(ds)[rows]
     starts, inverse = np.unique(key, return_inverse=True)
     rng = np.random.default_rng(args.seed)
     picked = rng.choice(len(starts), size=min(args.frames, len(starts)), replace=False)
@@ -91,12 +91,10 @@ def main(argv: list[str] | None = None) -> int:
         frame, after = ep.rgb[t], ep.rgb[t + chunk]
         acts = np.asarray(ep.actions[t:t + chunk], np.float32)
         tp = time.perf_counter()
-        small = avd.predict(frame, acts[None], generator=gen)[0]
+        x = avd.predict_unit(frame, acts[None], generator=gen)
         predict_s += time.perf_counter() - tp
-        # upsampled to the camera size (bilinear), as the AVD planner hands frames to the world model
-        pred_cam = F.interpolate(torch.from_numpy(small).permute(2, 0, 1)[None].float(), size=tuple(frame.shape[:2]),
-                                 mode="bilinear", align_corners=False)
-        pred_cam = pred_cam.round().clamp(0, 255).to(torch.uint8)[0].permute(1, 2, 0).numpy()
+        small = to_uint8(x)[0]
+        pred_cam = avd.camera_frames(x)[0]  # upsampled as the AVD planner hands frames to the world model
         pred_s.append(small)
         true_s.append(avd.small_frames(after))
         copy_s.append(avd.small_frames(frame))

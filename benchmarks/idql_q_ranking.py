@@ -26,12 +26,14 @@ import numpy as np
 
 
 def rank_auc(pos: np.ndarray, neg: np.ndarray) -> float | None:
-    """P(a positive scores above a negative), ties counted half; None without both kinds."""
+    """P(a positive scores above a negative), ties counted half; None without both kinds (the
+    world model's ranking AUC, :func:`swmctl.model.metrics.group_auc`, over one group)."""
+    from swmctl.model.metrics import group_auc
+
     pos, neg = np.asarray(pos, np.float64), np.asarray(neg, np.float64)
-    if not len(pos) or not len(neg):
-        return None
-    diff = pos[:, None] - neg[None, :]
-    return float((diff > 0).mean() + 0.5 * (diff == 0).mean())
+    auc, pairs = group_auc(np.concatenate([pos, neg]), np.r_[np.ones(len(pos), bool), np.zeros(len(neg), bool)],
+                           np.zeros(len(pos) + len(neg), np.int64))
+    return auc if pairs else None
 
 
 def main(argv: list[str] | None = None) -> int:

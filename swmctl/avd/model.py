@@ -110,18 +110,27 @@ class AVDModel:
         return ddim_sample(eps_model, x, self.inference_scheduler).clamp(-1, 1)
 
     @torch.no_grad()
-    def predict(self, frame: np.ndarray, actions: torch.Tensor | np.ndarray,
-                generator: torch.Generator | None = None, camera_size: bool = False) -> np.ndarray:
-        """uint8 frames after each of the (N, chunk, A) raw action chunks from one camera ``frame``:
-        (N, h, w, 3) at the model's size, or upsampled (bilinear) to the camera's with ``camera_size``."""
+    def predict_unit(self, frame: np.ndarray, actions: torch.Tensor | np.ndarray,
+                     generator: torch.Generator | None = None) -> torch.Tensor:
+        """The predicted frames after each of the (N, chunk, A) raw action chunks from one camera
+        ``frame``, at the model's size: (N, 3, h, w) in [-1, 1] (:func:`to_uint8` for images)."""
         acts = torch.as_tensor(np.asarray(actions, np.float32) if isinstance(actions, np.ndarray) else actions)
         self.check_actions(acts)
         small = self.small_frames(np.asarray(frame))
         ctx = to_unit(torch.from_numpy(np.ascontiguousarray(small))[None].to(self.device)).expand(len(acts), -1, -1, -1)
-        x = self.denoise(ctx, self.normalize_actions(acts.to(self.device)), generator)
-        if camera_size:
-            x = F.interpolate(x, size=tuple(self.config.source_image_size), mode="bilinear", align_corners=False)
-        return to_uint8(x)
+        return self.denoise(ctx, self.normalize_actions(acts.to(self.device)), generator)
+
+    def camera_frames(self, x: torch.Tensor) -> np.ndarray:
+        """Predictions (N, 3, h, w) in [-1, 1] upsampled (bilinear) to uint8 camera frames (N, H, W, 3)."""
+        return to_uint8(F.interpolate(x, size=tuple(self.config.source_image_size), mode="bilinear",
+                                      align_corners=False))
+
+    def predict(self, frame: np.ndarray, actions: torch.Tensor | np.ndarray,
+                generator: torch.Generator | None = None, camera_size: bool = False) -> np.ndarray:
+        """uint8 frames after each of the (N, chunk, A) raw action chunks from one camera ``frame``:
+        (N, h, w, 3) at the model's size, or upsampled (bilinear) to the camera's with ``camera_size``."""
+        x = self.predict_unit(frame, actions, generator)
+        return self.camera_frames(x) if camera_size else to_uint8(x)
 
     # -- persistence -------------------------------------------------------------------------------
     def save(self, path: str | os.PathLike, card: Mapping[str, Any] | None = None,

@@ -50,6 +50,7 @@ class Batch:
     action_mask: torch.Tensor  # (Q, T) bool
     labels: torch.Tensor  # (Q,) 1 = yes
     families: list[str]
+    questions: list[str]  # the question text of each row
     horizons: torch.Tensor  # (Q,)
     # Training-time targets: image positions of the objects each question names (role order),
     # then of the robot, before and after the actions; ``target_mask`` marks the known ones.
@@ -65,6 +66,12 @@ class Batch:
         moved = {f.name: getattr(self, f.name).to(device) for f in fields(self)
                  if isinstance(getattr(self, f.name), torch.Tensor)}
         return replace(self, **moved)
+
+
+def start_frame_keys(ds: SaqaDataset) -> np.ndarray:
+    """One int64 per row naming its start frame (collection, seed, start): rows with equal keys
+    ask about the same image."""
+    return (ds.collections.astype(np.int64) << 40) | (ds.seeds.astype(np.int64) << 16) | ds.starts.astype(np.int64)
 
 
 class EpisodeCache:
@@ -113,7 +120,7 @@ class GroupedBatcher:
         self.images, self.k, self.max_len = images, questions_per_image, max_question_len
         self.rng = np.random.default_rng(seed)
         self.cache = EpisodeCache(ds, image_size)
-        key = (ds.collections.astype(np.int64) << 40) | (ds.seeds.astype(np.int64) << 16) | ds.starts.astype(np.int64)
+        key = start_frame_keys(ds)
         self.key = key  # one value per start frame (collection, seed, start)
         order = np.argsort(key, kind="stable")
         _, starts = np.unique(key[order], return_index=True)
@@ -243,6 +250,6 @@ class GroupedBatcher:
             pixel_values=torch.from_numpy(np.stack(imgs)).permute(0, 3, 1, 2).float() / 255.0,
             image_index=torch.tensor(idx), input_ids=enc["input_ids"], attention_mask=enc["attention_mask"].bool(),
             actions=actions, action_mask=torch.from_numpy(amask), labels=torch.tensor(labels, dtype=torch.long),
-            families=fams, horizons=torch.tensor(hs), target_now=torch.from_numpy(np.stack(tn)),
+            families=fams, questions=questions, horizons=torch.tensor(hs), target_now=torch.from_numpy(np.stack(tn)),
             target_future=torch.from_numpy(np.stack(tf)), target_mask=torch.from_numpy(np.stack(tm)),
             pair_group=torch.tensor(pg, dtype=torch.long))

@@ -27,6 +27,7 @@ import torch.nn as nn
 from transformers import PretrainedConfig, PreTrainedModel
 
 from swmctl.model import colour_prior
+from swmctl.model.colour_prior import BINS as HUE_BINS
 
 
 class EmbeddedSWMConfig(PretrainedConfig):
@@ -37,7 +38,7 @@ class EmbeddedSWMConfig(PretrainedConfig):
                  question_layers: int = 2, dynamics_layers: int = 2, n_heads: int = 4, n_roles: int = 2,
                  max_question_len: int = 32, head_hidden: int = 256, n_answers: int = 2,
                  pad_token_id: int = 0, compositional_roles: bool = False, action_path: bool = False,
-                 colour_prior: bool = False, colour_bins: int = 24, hue_token_ids: list[int] | None = None,
+                 colour_prior: bool = False, colour_bins: int = HUE_BINS, hue_token_ids: list[int] | None = None,
                  **kwargs):
         self.vocab_size = vocab_size
         # Colour words mean their RGB value (swmctl.model.colour_prior): hue tokens share one learned

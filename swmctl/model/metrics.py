@@ -3,6 +3,7 @@ bucket, balanced (mean per-family recall of yes and no), and expected calibratio
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -10,6 +11,7 @@ import torch
 
 from swmctl.data.saqa import SaqaDataset
 from swmctl.data.saqa.stats import BUCKET_LABELS, bucket_of
+from swmctl.envs.langtable.blocks import BLOCK_SETS, COLORS, SHAPES, color_of
 from swmctl.model.batching import GroupedBatcher
 from swmctl.model.swm import SemanticWorldModel
 from swmctl.errors import SwmctlError
@@ -67,23 +69,22 @@ def report(p_yes: np.ndarray, labels: np.ndarray, families: np.ndarray, horizons
                     per_family_balanced=per_fam_bal, per_bucket=per_bucket, yes_rate=float(labels.mean()))
 
 
+_BLOCK_NAME = re.compile(rf"\b({'|'.join(COLORS)}) ({'|'.join(SHAPES)})\b")
+_TRAINED_BLOCKS = frozenset(BLOCK_SETS["train"])
+_TRAINED_COLOURS = frozenset(color_of(b) for b in BLOCK_SETS["train"])
+
+
 def question_novelty(question: str) -> str:
     """What a LangTable question names that the training block set never showed:
     ``unseen colour`` (a block of a colour no training block has: purple), ``new pairing`` (a
     trained colour on a trained shape, in a pair that is not a training block), ``training
     blocks``, or ``no block`` (questions about the peg alone)."""
-    from swmctl.envs.langtable.blocks import BLOCK_SETS, COLORS, SHAPES, color_of
-
-    import re
-
-    pairs = re.findall(rf"\b({'|'.join(COLORS)}) ({'|'.join(SHAPES)})\b", question.lower())
+    pairs = _BLOCK_NAME.findall(question.lower())
     if not pairs:
         return "no block"
-    trained = set(BLOCK_SETS["train"])
-    colours = {color_of(b) for b in trained}
-    if any(c not in colours for c, _ in pairs):
+    if any(c not in _TRAINED_COLOURS for c, _ in pairs):
         return "unseen colour"
-    if any(f"{c}_{s}" not in trained for c, s in pairs):
+    if any(f"{c}_{s}" not in _TRAINED_BLOCKS for c, s in pairs):
         return "new pairing"
     return "training blocks"
 
@@ -116,13 +117,13 @@ def evaluate(model: SemanticWorldModel, ds: SaqaDataset, max_rows: int = 4096, s
     model.network.eval()
     p_all, y_all, f_all, h_all, q_all = [], [], [], [], []
     for i in range(0, len(groups), 64):
-        q_all.extend(str(ds.table["question"][int(r)].as_py()) for g in groups[i:i + 64] for r in g)
         b = batcher.make_batch(groups[i:i + 64]).to(model.device)
         out = model.network(model.network.encode_image(b.pixel_values), b.image_index, b.input_ids,
                             b.attention_mask, b.actions, b.action_mask)
         p_all.append(out["logits"].softmax(-1)[:, 1].float().cpu().numpy())
         y_all.append(b.labels.cpu().numpy().astype(bool))
         f_all.extend(b.families)
+        q_all.extend(b.questions)
         h_all.append(b.horizons.cpu().numpy())
     p, y = np.concatenate(p_all), np.concatenate(y_all)
     rep = report(p, y, np.array(f_all, dtype=object), np.concatenate(h_all))

@@ -32,6 +32,7 @@ from swmctl.model.batching import Batch, resize_frames
 from swmctl.model.embedded import EmbeddedSWM, EmbeddedSWMConfig
 from swmctl.model.paligemma import PaliGemmaSWM, from_base, load_network
 from swmctl.model.checkpoint import check_checkpoint
+from swmctl.model.colour_prior import BINS
 from swmctl.model.tokenizer import build_tokenizer, hue_token_ids, load_tokenizer
 from swmctl.utils.io import atomic_dir
 
@@ -87,7 +88,7 @@ class SemanticWorldModel:
             return cls(network, ptok, action_stats, world, source_image_size, base_model=str(base_model))
         if lora:
             raise SwmctlError("LoRA needs a PaliGemma base model (--base-model PATH)")
-        colour_bins = int(config.get("colour_bins", 24)) if config.get("colour_prior") else 0
+        colour_bins = int(config.get("colour_bins", BINS)) if config.get("colour_prior") else 0
         tok = build_tokenizer(questions, colour_bins=colour_bins)
         if colour_bins:
             config = {**config, "hue_token_ids": hue_token_ids(tok, colour_bins)}
