@@ -363,11 +363,12 @@ def collect(model: SemanticWorldModel, world: str, task: str, seeds: list[int], 
                 phase = ep.phase()
                 subgoal = spec.subgoals[phase]
                 cands, states = ep.candidates()
-                value = ValueFunction(model, ep.obs, subgoal, HORIZON)
+                value = ValueFunction(model, ep.obs, subgoal, HORIZON, objective=args.objective)
                 with torch.no_grad():
                     p = value.desired_probs(torch.from_numpy(cands)).numpy()  # (N, prefixes, questions)
+                    v = value(torch.from_numpy(cands)).numpy()  # V as the planner ranks (the objective's)
                 tally.phases.append(phase)
-                tally.values.append((p * subgoal.weights).sum(axis=(1, 2)))
+                tally.values.append(v)
                 tally.gains.append(ep.gains(phase, states))
                 tally.add_answers(subgoal, np.where(subgoal.desired, p, 1.0 - p), value.prefixes, states,
                                   sources, ep.names)
@@ -401,6 +402,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--skip", type=int, help="trunk actions before the first replan (default: langtable 0, "
                     "ogbench 8, so that both stacking subgoals are measured)")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--objective", choices=("logprob", "prob"), default="logprob",
+                    help="the value ranked: sum of W log p(desired) (the planners' default) or W p (the paper's)")
     ap.add_argument("--out", help="also write the JSON report here")
     return ap
 
@@ -453,7 +456,7 @@ def main() -> None:
         raise SystemExit(f"error: {e}") from None
     corrs = [r["corr_value_true_gain"] for r in per_task if r["corr_value_true_gain"] is not None]
     n = sum(r["replans"] for r in per_task)
-    report = {"model": str(args.model), "seeds": args.seeds, "tasks": per_task,
+    report = {"model": str(args.model), "seeds": args.seeds, "objective": args.objective, "tasks": per_task,
               "mean_corr_value_true_gain": float(np.mean(corrs)) if corrs else None,
               "value_pick_beats_average": sum(r["value_pick_beats_average"] * r["replans"] for r in per_task
                                               if r["replans"]) / n if n else None}

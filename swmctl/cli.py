@@ -229,6 +229,7 @@ def plan(
     horizon: int = typer.Option(16, help="Actions planned."),
     subchunk: int = typer.Option(8, help="The value sums p(desired) over prefixes of this many actions."),
     seed: int = typer.Option(0, help="Seed of the planner's random generator."),
+    objective: str = typer.Option("logprob", help="Planning value: logprob (sum of weight x log p(desired), the default: it still ranks candidates when none makes an answer likely yet) | prob (the paper's sum of weight x p)."),
     json_out: bool = typer.Option(False, "--json", help="Print JSON for scripts."),
 ) -> None:
     """Plan an action chunk that makes the task's desired answers likely.
@@ -237,7 +238,8 @@ def plan(
     """
     from swmctl.planning.commands import run_plan
 
-    run_plan(model, task, image, planner, proposal, settings, out, subgoal, horizon, subchunk, seed, json_out)
+    run_plan(model, task, image, planner, proposal, settings, out, subgoal, horizon, subchunk, seed, json_out,
+             objective=objective)
 
 
 @app.command("eval")
@@ -265,6 +267,7 @@ def eval_cmd(
     horizon: int = typer.Option(16, help="Actions planned."),
     subchunk: int = typer.Option(8, help="Value prefix length."),
     proposals: int = typer.Option(1, help="Base-policy samples per plan (MPPI candidates / gradient starts)."),
+    objective: str = typer.Option("logprob", help="Planning value: logprob (sum of weight x log p(desired), the default: it still ranks candidates when none makes an answer likely yet) | prob (the paper's sum of weight x p)."),
     max_steps: Optional[int] = typer.Option(None, help="Episode length (default: LangTable 120, OGBench 200)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     json_out: bool = typer.Option(False, "--json", help="Print the aggregate as JSON."),
@@ -277,7 +280,7 @@ def eval_cmd(
     from swmctl.planning.commands import run_eval
 
     run_eval(task, model, policy, planner, seeds, ood, out, workers, videos, settings, execute, horizon,
-             subchunk, proposals, max_steps, progress, json_out, report=report, avd=avd)
+             subchunk, proposals, max_steps, progress, json_out, report=report, avd=avd, objective=objective)
 
 
 @app.command("report")

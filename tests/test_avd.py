@@ -105,15 +105,18 @@ def test_avd_value_is_the_swm_zero_horizon_score_on_the_predicted_frame():
     avd, swm = tiny_avd(), StubSWM()
     goal = load_task_spec("langtable", "reach_blue_cube").subgoals[0]
     image = synthetic_episode(1, 4).rgb[0]
-    value = AVDValue(avd, swm, image, goal, horizon=4, seed=11)
+    value = AVDValue(avd, swm, image, goal, horizon=4, seed=11, objective="prob")
+    log_value = AVDValue(avd, swm, image, goal, horizon=4, seed=11)  # the default: sum of W log p
     acts = torch.rand((5, 4, 2), generator=torch.Generator().manual_seed(0)) * 0.06 - 0.03
-    v = value(acts)
+    v, lv = value(acts), log_value(acts)
     frames = avd.predict(image, acts, torch.Generator().manual_seed(11), camera_size=True)
     assert frames.shape == (5, 180, 320, 3)
-    for f, vi in zip(frames, v):
+    for f, vi, lvi in zip(frames, v, lv):
         p = swm.score(f, torch.zeros(1, 0, 2), goal.questions, [0])[0, 0]
-        want = float((torch.where(torch.from_numpy(goal.desired), p, 1 - p) * torch.from_numpy(goal.weights)).sum())
-        assert float(vi) == pytest.approx(want, rel=1e-6)
+        desired = torch.where(torch.from_numpy(goal.desired), p, 1 - p)
+        w = torch.from_numpy(goal.weights)
+        assert float(vi) == pytest.approx(float((desired * w).sum()), rel=1e-6)
+        assert float(lvi) == pytest.approx(float((desired.double().log() * w).sum()), rel=1e-4)
     # the SWM saw the predicted frames at the camera's size
     assert all(im.shape == (180, 320, 3) for im in swm.images)
     torch.testing.assert_close(value(acts), v)  # common random numbers: same chunk, same value

@@ -217,3 +217,13 @@ def test_eval_takes_one_policy_per_subgoal_of_a_multistep_task(tiny_model, tmp_p
         with pytest.raises(SystemExit) as e:
             main()
         assert e.value.code == 2 and msg in capsys.readouterr().err
+
+
+def test_objective_is_checked_and_old_evaluations_resume_as_prob(tiny_model):
+    with pytest.raises(SwmctlError, match="unknown objective"):
+        _cfg(tiny_model, objective="likelihood").check()
+    # evaluations written before the field existed planned with the paper's value: same identity
+    assert "objective" not in _cfg(tiny_model, objective="prob").identity()
+    assert _cfg(tiny_model).identity()["objective"] == "logprob"
+    assert _cfg(tiny_model).identity() != _cfg(tiny_model, objective="prob").identity()
+

@@ -46,6 +46,17 @@ def test_batched_scoring_equals_one_call_per_candidate_and_prefix(model, image):
             assert np.allclose(batched[n, j].numpy(), one, atol=1e-5)
 
 
+def test_log_odds_are_the_scores_in_log_space(model, image):
+    cand = torch.from_numpy(np.random.default_rng(3).uniform(-0.03, 0.03, (4, 8, 2)).astype(np.float32))
+    p = model.score(image, cand, QS, [0, 4, 8])
+    z = model.score_logodds(image, cand, QS, [0, 4, 8])
+    assert z.shape == p.shape == (4, 3, 2)
+    torch.testing.assert_close(torch.sigmoid(z), p, atol=1e-6, rtol=1e-5)
+    # both answers' log-probabilities from z sum (in probability) to one
+    torch.testing.assert_close(torch.nn.functional.logsigmoid(z).exp() + torch.nn.functional.logsigmoid(-z).exp(),
+                               torch.ones_like(z))
+
+
 def test_gradients_reach_the_actions(model, image):
     cand = torch.full((3, 8, 2), 0.01, requires_grad=True)
     model.score(image, cand, QS[:1], prefix_lengths=[4]).sum().backward()

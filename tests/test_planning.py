@@ -62,8 +62,8 @@ IMAGE = np.zeros((180, 320, 3), np.uint8)
 GO_RIGHT = Subgoal("go right", (Term(RIGHT, True, 0.8, done=True), Term(LEFT, False, 0.2)))
 
 
-def value_fn(model=None, goal=GO_RIGHT):
-    return ValueFunction(model or StubModel(), IMAGE, goal, horizon=16, subchunk=8)
+def value_fn(model=None, goal=GO_RIGHT, objective="logprob"):
+    return ValueFunction(model or StubModel(), IMAGE, goal, horizon=16, subchunk=8, objective=objective)
 
 
 def test_prefixes_are_multiples_of_the_subchunk_and_the_horizon():
@@ -73,25 +73,62 @@ def test_prefixes_are_multiples_of_the_subchunk_and_the_horizon():
         prefix_lengths(0, 8)
 
 
+def _summed_over_prefixes(model, a, term):
+    """sum over the prefixes 8 and 16 of term(p(right)) per candidate, in float64."""
+    return sum(term(model._p_right(a, plen).double()) for plen in (8, 16))
+
+
 def test_value_is_the_weighted_desired_probability_summed_over_prefixes():
     model = StubModel()
-    v = value_fn(model)
+    v = value_fn(model, objective="prob")  # the paper's value
     a = torch.zeros(3, 16, 2)
     a[0, :, 0] = 0.03  # right all the way
     a[1, :8, 0] = 0.03  # right, then stand still
     a[2, :, 0] = -0.03
     got = v(a)
-    expect = []
-    for n in range(3):
-        total = 0.0
-        for plen in (8, 16):
-            pr = float(model._p_right(a[n:n + 1], plen)[0])
-            total += 0.8 * pr + 0.2 * pr  # p(no | LEFT) = 1 - (1 - pr)
-        expect.append(total)
-    assert torch.allclose(got, torch.tensor(expect), atol=1e-6)
+    expect = _summed_over_prefixes(model, a, lambda pr: 0.8 * pr + 0.2 * pr)  # p(no | LEFT) = 1 - (1 - pr)
+    assert torch.allclose(got, expect.float(), atol=1e-6)
     assert got[0] > got[1] > got[2]
     assert v.max_value == pytest.approx(2.0)
     assert v.calls == 1  # one batched call for all candidates, prefixes and questions
+
+
+def test_log_value_is_the_weighted_log_probability_and_keeps_ranking_where_p_is_flat():
+    model = StubModel(k=40.0)  # sharp: p(right) ~ 1e-17 for full-left, ~ 1e-9 for half-left
+    # RIGHT only: the stub's 1 - p of LEFT rounds to 0 in float32 (what score_logodds avoids)
+    goal = Subgoal("go right", (Term(RIGHT, True, 1.0, done=True),))
+    v, vp = value_fn(model, goal), value_fn(model, goal, objective="prob")
+    a = torch.zeros(3, 16, 2)
+    a[0, :, 0] = 0.03
+    a[1, :, 0] = -0.015  # left, but less far left than a[2]
+    a[2, :, 0] = -0.03
+    got = v(a)
+    expect = _summed_over_prefixes(model, a, torch.log)
+    # the stub has no score_logodds: log(p) comes from p clamped at 1e-12, so compare where p is above it
+    assert torch.allclose(got[:2], expect[:2].float(), rtol=1e-4, atol=1e-5)
+    assert got[0] > got[1] > got[2]  # the log still ranks the two hopeless candidates ...
+    assert float(vp(a)[1] - vp(a)[2]) < 1e-6  # ... where the probabilities are tied at zero
+    assert v.max_value == 0.0
+
+
+def test_log_value_uses_the_models_exact_log_odds():
+    class LogOddsStub(StubModel):
+        def score_logodds(self, image, candidates, questions, prefix_lengths=None, image_features=None):
+            p = self.score(image, candidates, questions, prefix_lengths, image_features).double()
+            return (torch.log(p) - torch.log1p(-p)).float()
+
+    model = LogOddsStub(k=4.0)
+    a = torch.zeros(2, 16, 2)
+    a[0, :, 0] = 0.01
+    a[1, :, 0] = -0.02
+    p = value_fn(model, objective="prob").desired_probs(a)
+    logp = value_fn(model).desired_log_probs(a)
+    assert torch.allclose(logp.exp(), p, atol=1e-6)
+
+
+def test_unknown_objective_is_one_line_error():
+    with pytest.raises(SwmctlError, match="unknown objective"):
+        value_fn(objective="likelihood")
 
 
 @pytest.mark.parametrize("name", ["mppi", "gradient"])

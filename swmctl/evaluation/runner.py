@@ -57,6 +57,7 @@ class EvalConfig:
     proposals: int = 1
     max_steps: int | None = None
     subgoal_policies: tuple[str, ...] = ()
+    objective: str = "logprob"  # the planning value: sum of W log p(desired), or "prob" (the paper's)
 
     def identity(self) -> dict[str, Any]:
         """Everything but the seeds: a resumed run must match it."""
@@ -66,6 +67,8 @@ class EvalConfig:
             d.pop("subgoal_policies")  # evaluations written before the field existed still resume
         else:
             d["subgoal_policies"] = list(d["subgoal_policies"])
+        if d["objective"] == "prob":
+            d.pop("objective")  # evaluations written before the field existed planned with "prob"
         return d
 
     def check(self) -> None:
@@ -78,6 +81,9 @@ class EvalConfig:
         if not 1 <= self.execute <= self.horizon:
             raise SwmctlError(f"--execute must be in [1, {self.horizon}], got {self.execute}")
         check_task(self.world, self.task, self.ood)
+        from swmctl.planning.value import check_objective  # torch: imported when an evaluation runs
+
+        check_objective(self.objective)
         if self.subgoal_policies:
             self._check_subgoal_policies()
 
@@ -139,7 +145,8 @@ def build_agent(cfg: EvalConfig) -> Any:
         planner = get_planner(cfg.planner, **cfg.planner_settings)
     torch.manual_seed(0)
     # no spec yet: run_episode gives one per episode (separate tasks draw their avoid blocks at reset)
-    return PlanningAgent(model, None, planner, cfg.horizon, cfg.subchunk, cfg.execute, proposer, cfg.proposals)
+    return PlanningAgent(model, None, planner, cfg.horizon, cfg.subchunk, cfg.execute, proposer, cfg.proposals,
+                         objective=cfg.objective)
 
 
 def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | None = None) -> dict[str, Any]:

@@ -207,6 +207,26 @@ class SemanticWorldModel:
         ``prefix_lengths`` defaults to [T]. One image encoding (skipped when ``image_features``
         from ``encode_image`` are given) and one batched forward pass.
         """
+        logits, shape = self._answer_logits(image, candidates, questions, prefix_lengths, image_features)
+        return logits.softmax(-1)[:, 1].view(shape)
+
+    def score_logodds(self, image: np.ndarray | None, candidates: torch.Tensor, questions: Sequence[str],
+                      prefix_lengths: Sequence[int] | None = None,
+                      image_features: torch.Tensor | None = None) -> torch.Tensor:
+        """log p(yes) - log p(not yes), (N, P, Q), from the same forward pass as :meth:`score`.
+
+        ``sigmoid`` of it is ``score``; ``logsigmoid(+-z)`` is the log-probability of either answer
+        without the rounding of ``log(1 - p)`` when p is close to 1 (a planner's log-value needs it).
+        """
+        logits, shape = self._answer_logits(image, candidates, questions, prefix_lengths, image_features)
+        logp = logits.log_softmax(-1)
+        rest = torch.cat([logp[:, :1], logp[:, 2:]], -1).logsumexp(-1)  # every answer but "yes"
+        return (logp[:, 1] - rest).view(shape)
+
+    def _answer_logits(self, image: np.ndarray | None, candidates: torch.Tensor, questions: Sequence[str],
+                       prefix_lengths: Sequence[int] | None,
+                       image_features: torch.Tensor | None) -> tuple[torch.Tensor, tuple[int, int, int]]:
+        """The answer logits of every (candidate, prefix, question) row and the (N, P, Q) shape."""
         dev = self.device
         cand = torch.as_tensor(candidates, dtype=torch.float32)
         self.check_actions(cand)
@@ -231,8 +251,7 @@ class SemanticWorldModel:
         ids = ids[None, None].expand(n, npre, nq, length).reshape(n * npre * nq, length)
         am = am[None, None].expand(n, npre, nq, length).reshape(n * npre * nq, length)
         img_idx = torch.zeros(len(ids), dtype=torch.long, device=dev)
-        logits = self.network(feats, img_idx, ids, am, acts, amask)["logits"]
-        return logits.softmax(-1)[:, 1].view(n, npre, nq)
+        return self.network(feats, img_idx, ids, am, acts, amask)["logits"], (n, npre, nq)
 
     @torch.no_grad()
     def prob_yes(self, image: np.ndarray, actions: np.ndarray | None, questions: Sequence[str]) -> np.ndarray:

@@ -19,7 +19,7 @@ import torch
 
 from swmctl.planning.base import Planner, PlanResult
 from swmctl.planning.spec import TaskSpec
-from swmctl.planning.value import Scorer, ValueFunction
+from swmctl.planning.value import DEFAULT_OBJECTIVE, Scorer, ValueFunction, check_objective
 
 
 class Proposer(Protocol):
@@ -74,7 +74,7 @@ class PlanningAgent:
 
     def __init__(self, model: Scorer, spec: TaskSpec | None, planner: Planner | None, horizon: int = 16,
                  subchunk: int = 8, execute: int = 4, proposer: Proposer | None = None,
-                 proposals: int = 1, seed: int = 0) -> None:
+                 proposals: int = 1, seed: int = 0, objective: str = DEFAULT_OBJECTIVE) -> None:
         if planner is None and proposer is None:
             raise ValueError("an agent needs a planner, a proposer, or both")
         if not 1 <= execute <= horizon:
@@ -82,6 +82,7 @@ class PlanningAgent:
         self.model, self.spec, self.planner, self.proposer = model, spec, planner, proposer
         self.horizon, self.subchunk, self.execute, self.proposals = horizon, subchunk, execute, proposals
         self.seed = seed
+        self.objective = check_objective(objective)
         self.reset()
 
     def reset(self, spec: TaskSpec | None = None, seed: int | None = None) -> None:
@@ -145,7 +146,7 @@ class PlanningAgent:
             if proposals is None:
                 proposals = self._shifted_previous()
             value = ValueFunction(self.model, frame, self.spec.subgoals[self.subgoal_index],
-                                  self.horizon, self.subchunk, features=features)
+                                  self.horizon, self.subchunk, features=features, objective=self.objective)
             result = self.planner.plan(value, proposals, self.generator)
             self.last = result
             self.stats.plans += 1

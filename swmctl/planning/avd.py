@@ -22,34 +22,42 @@ from swmctl.errors import SwmctlError
 from swmctl.planning.base import PlanResult, register
 from swmctl.planning.mppi import MPPIPlanner
 from swmctl.planning.spec import Subgoal
-from swmctl.planning.value import Scorer, SubgoalValue, ValueFunction
+from swmctl.planning.value import (DEFAULT_OBJECTIVE, Scorer, SubgoalValue, ValueFunction, check_objective,
+                                   desired_log_probs)
 
 
 class AVDValue(SubgoalValue):
     """The value MPPI calls: (N, T, A) raw chunks -> (N,)."""
 
-    def __init__(self, avd: Any, model: Scorer, image: np.ndarray, subgoal: Subgoal, horizon: int, seed: int) -> None:
+    def __init__(self, avd: Any, model: Scorer, image: np.ndarray, subgoal: Subgoal, horizon: int, seed: int,
+                 objective: str = DEFAULT_OBJECTIVE) -> None:
         if image is None:
             raise SwmctlError("the avd planner needs the current frame (a ValueFunction built with an image)")
         if horizon != avd.config.chunk:
             raise SwmctlError(f"the AVD model predicts after {avd.config.chunk} actions, the planner plans {horizon}")
         super().__init__(model, subgoal, horizon)
         self.avd, self.image, self.seed = avd, image, int(seed)
+        self.objective = check_objective(objective)
         self.last_frames: np.ndarray | None = None  # camera-size predictions of the last call
 
     @property
     def max_value(self) -> float:
-        return float(self._weights.sum())
+        return 0.0 if self.objective == "logprob" else float(self._weights.sum())
 
     def predict(self, actions: torch.Tensor) -> np.ndarray:
         """Camera-size uint8 frames predicted after each chunk (the same noise per index every call)."""
         return self.avd.predict(self.image, actions.detach(), torch.Generator().manual_seed(self.seed), camera_size=True)
 
     def frame_value(self, frame: np.ndarray) -> float:
-        """sum_q W_q p(desired_q) of the SWM's zero-horizon answers about ``frame``."""
+        """sum_q W_q p(desired_q) (or W_q log p, the log objective) of the SWM's zero-horizon answers
+        about ``frame``."""
         no_actions = torch.zeros(1, 0, self.action_dim)
-        p = self.model.score(frame, no_actions, self.subgoal.questions, [0])[0, 0].cpu()
-        return float((torch.where(self._desired, p, 1.0 - p) * self._weights).sum())
+        if self.objective == "logprob":
+            terms = desired_log_probs(self.model, frame, no_actions, self.subgoal.questions, [0], self._desired)[0, 0]
+        else:
+            p = self.model.score(frame, no_actions, self.subgoal.questions, [0])[0, 0]
+            terms = torch.where(self._desired.to(p.device), p, 1.0 - p)
+        return float((terms.cpu() * self._weights).sum())
 
     def __call__(self, actions: torch.Tensor) -> torch.Tensor:
         self.check_candidates(actions)
@@ -79,7 +87,8 @@ class AVDPlanner(MPPIPlanner):
              generator: torch.Generator | None = None) -> PlanResult:
         gen = generator if generator is not None else torch.Generator().manual_seed(0)
         seed = int(torch.randint(0, 2 ** 31 - 1, (1,), generator=gen))
-        av = AVDValue(self.avd, value.model, value.image, value.subgoal, value.horizon, seed)
+        av = AVDValue(self.avd, value.model, value.image, value.subgoal, value.horizon, seed,
+                      objective=getattr(value, "objective", DEFAULT_OBJECTIVE))
         result = super().plan(av, proposals, gen)  # type: ignore[arg-type]
         if self.strips_dir is not None and self.saved_strips < self.strips:
             self.save_strip(av, torch.from_numpy(result.actions)[None])

@@ -48,7 +48,7 @@ def planner_settings(name: str, world: str, overrides: dict[str, Any]) -> dict[s
 
 def run_plan(model: Path | None, task: str | None, image: Path | None, planner: str, proposal: Path | None,
              settings: Sequence[str] | None, out: Path, subgoal: int, horizon: int, subchunk: int, seed: int,
-             json_out: bool) -> None:
+             json_out: bool, objective: str = "logprob") -> None:
     import torch
 
     from swmctl.model.commands import resolve_checkpoint
@@ -56,11 +56,12 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
     from swmctl.model.swm import SemanticWorldModel
     from swmctl.planning.base import get_planner
     from swmctl.planning.spec import load_task_spec
-    from swmctl.planning.value import ValueFunction
+    from swmctl.planning.value import ValueFunction, check_objective
 
     if task is None or image is None:
         raise SwmctlError("usage: swmctl plan --task TASK --image IMG.png [--model RUN_DIR] [--planner mppi|gradient]")
     check_chunk_options(horizon, subchunk)
+    check_objective(objective)
     validate.count("--subgoal", subgoal)
     validate.seed("--seed", seed)
     check_out_file(out, ".npy", b"\x93NUMPY")
@@ -83,13 +84,13 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
     apply_threads()
     pl = get_planner(planner, **planner_settings(planner, m.world, overrides))
     goal = spec.subgoals[subgoal - 1]
-    value = ValueFunction(m, img, goal, horizon, subchunk)
+    value = ValueFunction(m, img, goal, horizon, subchunk, objective=objective)
     result = pl.plan(value, prop, torch.Generator().manual_seed(seed))
     with atomic_path(out, suffix=".partial.npy") as tmp:
         np.save(tmp, result.actions)
     with torch.no_grad():
         p_after = value.desired_probs(torch.from_numpy(result.actions)[None])[0, -1].numpy()
-    report = {"task": task, "subgoal": goal.name, "planner": planner, "settings": pl.__dict__,
+    report = {"task": task, "subgoal": goal.name, "planner": planner, "settings": pl.__dict__, "objective": objective,
               "value_before": result.value_before, "value_after": result.value, "value_max": value.max_value,
               "model_calls": result.model_calls, "seconds": round(result.seconds, 4), "actions_file": str(out),
               "actions": result.actions.tolist(),
@@ -102,7 +103,7 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
     console.print(f"planned actions ({result.actions.shape[0]} x {result.actions.shape[1]}):\n{result.actions}",
                   highlight=False)
     before = "n/a (no proposal)" if result.value_before is None else f"{result.value_before:.4f}"
-    console.print(f"value before {before}, after {result.value:.4f} (max {value.max_value:.2f}); "
+    console.print(f"{objective} value before {before}, after {result.value:.4f} (max {value.max_value:.2f}); "
                   f"{result.model_calls} batched model calls in {result.seconds:.3f} s; wrote {out}", highlight=False)
     for q, p in zip(goal.questions, p_after):
         console.print(f"  p(desired) after all {horizon} actions = {p:.3f}  {q}", highlight=False)
@@ -111,7 +112,8 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
 def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path] | None, planner: str | None, seeds: str,
              ood: bool, out: Path | None, workers: int, videos: int, settings: Sequence[str] | None,
              execute: int, horizon: int, subchunk: int, proposals: int, max_steps: int | None,
-             progress: bool, json_out: bool, report: bool = True, avd: Path | None = None) -> dict[str, Any]:
+             progress: bool, json_out: bool, report: bool = True, avd: Path | None = None,
+             objective: str = "logprob") -> dict[str, Any]:
     from swmctl.evaluation.runner import EvalConfig, evaluate
     from swmctl.model.commands import resolve_checkpoint
     from swmctl.utils.seeds import parse_seed_spec
@@ -123,6 +125,9 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
     if len(policies) > 1 and (proposals != 1 or planner == "idql"):
         raise SwmctlError("one --policy per subgoal goes with --proposals 1 and a planner other than idql")
     check_chunk_options(horizon, subchunk, execute)
+    from swmctl.planning.value import check_objective
+
+    check_objective(objective)
     validate.count("--proposals", proposals)
     validate.optional(validate.count, "--max-steps", max_steps)
     if planner in (None, "none") and settings:
@@ -166,7 +171,7 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
                      policy=str(policy) if policy else None, subgoal_policies=subgoal_policies,
                      planner=name, planner_settings=chosen,
                      ood=ood, horizon=horizon, subchunk=subchunk, execute=execute, proposals=proposals,
-                     max_steps=max_steps)
+                     max_steps=max_steps, objective=objective)
     check_out_folder(out, "evaluation")
     cfg.check()
     bar = Progress(TextColumn("[bold]eval"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),

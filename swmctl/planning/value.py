@@ -1,11 +1,15 @@
 """The planning value V^{T,c}: weighted desired-answer probabilities summed over action prefixes.
 
 For a subgoal with questions Q_q, desired answers A*_q and weights W_q, and a candidate action
-sequence a_{1:T}::
+sequence a_{1:T}, the paper's value (``objective="prob"``)::
 
     V(a) = sum_{j in {c, 2c, ..., T}} sum_q W_q * p(A*_q | S, a_{1:j}, Q_q)
 
-Summing over prefixes of c actions rewards reaching the goal early. The image is encoded once
+and its log form (``objective="logprob"``, the default), the same sum over W_q * log p(...).
+Summing over prefixes of c actions rewards reaching the goal early. Why the log: when no
+candidate can make a desired answer likely yet (the peg 25 cm from the block it must touch,
+p ~ 1e-4 for all of them), the probabilities are flat at zero and MPPI drifts at random, while
+the log keeps the model's ranking (1e-4 beats 1e-6): measured in docs/planning.md. The image is encoded once
 when the value is built; every call scores all candidates x prefixes x questions in ONE batched
 forward pass of the world model (``calls`` counts them), so a plan of I iterations costs I
 forward passes (plus one image encoding).
@@ -33,6 +37,20 @@ class Scorer(Protocol):
               prefix_lengths: Sequence[int] | None = None,
               image_features: torch.Tensor | None = None) -> torch.Tensor: ...
 
+    # Optional: ``score_logodds`` (same arguments; log p(yes) - log p(no)) gives exact log-values;
+    # a scorer without it gets log(clamped p).
+
+
+OBJECTIVES = ("logprob", "prob")
+DEFAULT_OBJECTIVE = "logprob"
+_P_FLOOR = 1e-12  # log-value of a scorer that only gives probabilities: p clamped here
+
+
+def check_objective(objective: str) -> str:
+    if objective not in OBJECTIVES:
+        raise SwmctlError(f"unknown objective {objective!r}: choose {' or '.join(OBJECTIVES)}")
+    return objective
+
 
 def prefix_lengths(horizon: int, subchunk: int) -> list[int]:
     """c, 2c, ..., and always the full horizon: the prefixes the value sums over."""
@@ -42,6 +60,22 @@ def prefix_lengths(horizon: int, subchunk: int) -> list[int]:
     if not out or out[-1] != horizon:
         out.append(horizon)
     return out
+
+
+def desired_log_probs(model: Scorer, image: np.ndarray | None, actions: torch.Tensor, questions: Sequence[str],
+                      prefixes: Sequence[int], desired: torch.Tensor,
+                      features: torch.Tensor | None = None) -> torch.Tensor:
+    """log p(desired answer) of every question after every prefix: (N, P, Q), one model call.
+
+    Exact through ``score_logodds`` where the model has it; log(clamped p) otherwise."""
+    logodds = getattr(model, "score_logodds", None)
+    if logodds is None:
+        p = model.score(image, actions, questions, prefixes, image_features=features)
+        q = p.double().clamp(_P_FLOOR, 1 - _P_FLOOR)  # float64: 1 - 1e-12 rounds to 1 in float32
+        z = (torch.log(q) - torch.log1p(-q)).to(p.dtype)
+    else:
+        z = logodds(image, actions, questions, prefixes, image_features=features)
+    return torch.nn.functional.logsigmoid(torch.where(desired.to(z.device), z, -z))
 
 
 class SubgoalValue:
@@ -72,9 +106,12 @@ class ValueFunction(SubgoalValue):
     """V^{T,c} of one subgoal at one image; differentiable w.r.t. the candidate actions."""
 
     def __init__(self, model: Scorer, image: np.ndarray, subgoal: Subgoal, horizon: int = 16,
-                 subchunk: int = 8, features: torch.Tensor | None = None) -> None:
-        """``features`` from ``model.encode_image(image)`` skip encoding the image again."""
+                 subchunk: int = 8, features: torch.Tensor | None = None,
+                 objective: str = DEFAULT_OBJECTIVE) -> None:
+        """``features`` from ``model.encode_image(image)`` skip encoding the image again;
+        ``objective`` is "logprob" (sum of W log p) or "prob" (the paper's sum of W p)."""
         super().__init__(model, subgoal, horizon)
+        self.objective = check_objective(objective)
         self.image = image  # the current frame, for planners that predict frames from it (avd)
         self.subchunk = int(subchunk)
         self.prefixes = prefix_lengths(self.horizon, self.subchunk)
@@ -86,7 +123,7 @@ class ValueFunction(SubgoalValue):
     @property
     def max_value(self) -> float:
         """V when every desired answer has probability 1 (the value's scale)."""
-        return float(self._weights.sum()) * len(self.prefixes)
+        return 0.0 if self.objective == "logprob" else float(self._weights.sum()) * len(self.prefixes)
 
     def desired_probs(self, actions: torch.Tensor) -> torch.Tensor:
         """p(desired answer) for (N, T, A) raw actions: (N, P, Q), one batched model call."""
@@ -96,6 +133,14 @@ class ValueFunction(SubgoalValue):
         p = p.to(self._weights.device)  # a GPU model's answers come back to the planner's device
         return torch.where(self._desired, p, 1.0 - p)
 
+    def desired_log_probs(self, actions: torch.Tensor) -> torch.Tensor:
+        """log p(desired answer) for (N, T, A) raw actions: (N, P, Q), one batched model call."""
+        self.check_candidates(actions)
+        self.calls += 1
+        return desired_log_probs(self.model, None, actions, self.subgoal.questions, self.prefixes, self._desired,
+                                 self.features).to(self._weights.device)
+
     def __call__(self, actions: torch.Tensor) -> torch.Tensor:
         """V of each of the (N, T, A) raw candidates: (N,)."""
-        return (self.desired_probs(actions) * self._weights).sum(dim=(1, 2))
+        terms = self.desired_log_probs(actions) if self.objective == "logprob" else self.desired_probs(actions)
+        return (terms * self._weights).sum(dim=(1, 2))
