@@ -402,8 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--skip", type=int, help="trunk actions before the first replan (default: langtable 0, "
                     "ogbench 8, so that both stacking subgoals are measured)")
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--objective", choices=("logprob", "prob"), default="logprob",
-                    help="the value ranked: sum of W log p(desired) (the planners' default) or W p (the paper's)")
+    ap.add_argument("--objective", choices=("logprob", "prob"), default=None,
+                    help="the value ranked for every subgoal: sum of W log p(desired) or W p (the paper's); "
+                         "default: each subgoal's spec, as the planners do")
     ap.add_argument("--out", help="also write the JSON report here")
     return ap
 
@@ -456,7 +457,7 @@ def main() -> None:
         raise SystemExit(f"error: {e}") from None
     corrs = [r["corr_value_true_gain"] for r in per_task if r["corr_value_true_gain"] is not None]
     n = sum(r["replans"] for r in per_task)
-    report = {"model": str(args.model), "seeds": args.seeds, "objective": args.objective, "tasks": per_task,
+    report = {"model": str(args.model), "seeds": args.seeds, "objective": args.objective or "per subgoal spec", "tasks": per_task,
               "mean_corr_value_true_gain": float(np.mean(corrs)) if corrs else None,
               "value_pick_beats_average": sum(r["value_pick_beats_average"] * r["replans"] for r in per_task
                                               if r["replans"]) / n if n else None}

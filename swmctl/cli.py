@@ -229,7 +229,10 @@ def plan(
     horizon: int = typer.Option(16, help="Actions planned."),
     subchunk: int = typer.Option(8, help="The value sums p(desired) over prefixes of this many actions."),
     seed: int = typer.Option(0, help="Seed of the planner's random generator."),
-    objective: str = typer.Option("logprob", help="Planning value: logprob (sum of weight x log p(desired), the default: it still ranks candidates when none makes an answer likely yet) | prob (the paper's sum of weight x p)."),
+    objective: Optional[str] = typer.Option(None, help="Planning value for every subgoal: logprob (sum of weight x log "
+                                            "p(desired): it still ranks candidates when none makes an answer likely "
+                                            "yet) | prob (the paper's sum of weight x p). Default: each subgoal's "
+                                            "spec, logprob unless it says 'objective: prob' (OGBench placing)."),
     json_out: bool = typer.Option(False, "--json", help="Print JSON for scripts."),
 ) -> None:
     """Plan an action chunk that makes the task's desired answers likely.
@@ -267,7 +270,10 @@ def eval_cmd(
     horizon: int = typer.Option(16, help="Actions planned."),
     subchunk: int = typer.Option(8, help="Value prefix length."),
     proposals: int = typer.Option(1, help="Base-policy samples per plan (MPPI candidates / gradient starts)."),
-    objective: str = typer.Option("logprob", help="Planning value: logprob (sum of weight x log p(desired), the default: it still ranks candidates when none makes an answer likely yet) | prob (the paper's sum of weight x p)."),
+    objective: Optional[str] = typer.Option(None, help="Planning value for every subgoal: logprob (sum of weight x log "
+                                            "p(desired): it still ranks candidates when none makes an answer likely "
+                                            "yet) | prob (the paper's sum of weight x p). Default: each subgoal's "
+                                            "spec, logprob unless it says 'objective: prob' (OGBench placing)."),
     max_steps: Optional[int] = typer.Option(None, help="Episode length (default: LangTable 120, OGBench 200)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     json_out: bool = typer.Option(False, "--json", help="Print the aggregate as JSON."),

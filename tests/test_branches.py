@@ -128,6 +128,30 @@ def test_branch_rows_are_answered_from_the_stored_branch_states(branch_saqa):
         assert np.array_equal(actions, br.actions[row.branch, :row.horizon]) and question == row.question
 
 
+def test_branch_rows_path_targets_follow_the_branch_states(branch_saqa):
+    from swmctl.model.actions import ActionStats
+    from swmctl.model.batching import GroupedBatcher
+    from swmctl.model.tokenizer import build_tokenizer
+
+    ds = SaqaDataset(branch_saqa / "s", "all")
+    store = TrajectoryStore(branch_saqa / "c")
+    batcher = GroupedBatcher(ds, build_tokenizer(ds.table["question"].to_pylist()),
+                             ActionStats.from_bounds(-0.03, 0.03, dim=2), (90, 160), max_actions=16,
+                             images=1, questions_per_image=1, seed=0)
+    world = LangTableWorld()
+    rows = np.flatnonzero(ds.branch_ids >= 0)
+    for r in np.random.default_rng(1).choice(rows, 20, replace=False):
+        row = ds[int(r)]
+        br = store.branches(row.seed)
+        ep = store.load(row.seed)
+        pos = world.image_positions({k: v[row.branch] for k, v in br.states.items()}, ep.attrs)
+        b = batcher.make_batch([np.array([r])])
+        # branch state 0 is the trunk state at the branch point, so action s leads to branch state s
+        assert np.allclose(pos[0], world.image_positions(ep.states, ep.attrs)[row.start], atol=1e-5)
+        robot = b.target_path[0, :, -1]  # the robot is always the last target
+        assert np.allclose(robot.numpy(), pos[1:row.horizon + 1, -1])
+
+
 def test_branch_rows_come_in_groups_of_one_start_and_question(branch_saqa):
     ds = SaqaDataset(branch_saqa / "s", "all")
     sel = np.flatnonzero(ds.groups >= 0)

@@ -224,6 +224,7 @@ def test_objective_is_checked_and_old_evaluations_resume_as_prob(tiny_model):
         _cfg(tiny_model, objective="likelihood").check()
     # evaluations written before the field existed planned with the paper's value: same identity
     assert "objective" not in _cfg(tiny_model, objective="prob").identity()
-    assert _cfg(tiny_model).identity()["objective"] == "logprob"
+    assert _cfg(tiny_model).identity()["objective"] is None  # each subgoal's spec
+    assert _cfg(tiny_model, objective="logprob").identity()["objective"] == "logprob"
     assert _cfg(tiny_model).identity() != _cfg(tiny_model, objective="prob").identity()
 

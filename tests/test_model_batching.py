@@ -62,6 +62,12 @@ def test_targets_are_the_named_objects_image_positions(saqa):
             j = -1 if o == ROBOT else o
             assert np.allclose(b.target_now[0, k], pos[row.start, j])
             assert np.allclose(b.target_future[0, k], pos[row.start + row.horizon, j])
+            # the per-step path: after action s the state start + s, ending at the future target
+            assert b.target_path.shape == (1, row.horizon, 3, 2)
+            for s in range(row.horizon):
+                assert np.allclose(b.target_path[0, s, k], pos[row.start + s + 1, j])
+            if row.horizon:
+                assert torch.equal(b.target_path[0, -1, k], b.target_future[0, k])
 
 
 def test_no_leakage_between_train_and_test_batches(saqa):

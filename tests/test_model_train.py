@@ -89,3 +89,27 @@ def test_continuing_on_another_dataset_restarts_the_best_checkpoint(saqa, tmp_pa
     # the old score belongs to another test split: best/ is the new dataset's best, not frozen
     assert f"data: {other}" in (tmp_path / "run" / "best" / "README.md").read_text()
     assert torch.load(state_path, weights_only=True)["best"] < 1.0
+
+
+def test_path_head_learns_the_per_step_positions_and_needs_its_flag(saqa, tmp_path):
+    import torch
+
+    from swmctl.data.saqa import SaqaDataset
+    from swmctl.model.batching import GroupedBatcher
+
+    cfg = TrainConfig(max_steps=30, eval_every=30, eval_rows=128, images_per_batch=4, questions_per_image=16,
+                      lr=3e-3, warmup_steps=5, aux_weight=1.0, path_weight=5.0, model={**TINY, "path_head": True})
+    logs = []
+    train(saqa, tmp_path / "run", cfg, on_log=logs.append)
+    assert logs[-1]["path"] < logs[0]["path"], (logs[0]["path"], logs[-1]["path"])
+    m = SemanticWorldModel.load(tmp_path / "run" / "last")
+    assert m.network.config.path_head
+    ds = SaqaDataset(saqa, "test")
+    b = GroupedBatcher(ds, m.tokenizer, m.action_stats, tuple(m.network.config.image_size), max_actions=8,
+                       images=2, questions_per_image=8, seed=0).next()
+    with torch.no_grad():
+        out = m.network(m.network.encode_image(b.pixel_values), b.image_index, b.input_ids, b.attention_mask,
+                        b.actions, b.action_mask)
+    assert out["object_path"].shape == b.target_path.shape
+    with pytest.raises(SwmctlError, match="path_head"):
+        train(saqa, tmp_path / "run2", TrainConfig(**{**cfg.__dict__, "model": TINY}))

@@ -76,6 +76,7 @@ def _copy_specs(tmp_path: Path) -> Path:
     (lambda s: s[:s.index("subgoals:")] + "subgoals: []\n", "non-empty list"),
     (lambda s: s.replace("subgoals:", "subgoals: [\n"), "malformed YAML"),
     (lambda s: s.replace("slots: [a, b]", "slots: [a, b]\ncolour: red"), "unknown key"),
+    (lambda s: s.replace("done_threshold: 0.9", "done_threshold: 0.9\n    objective: max"), "objective must be one of"),
 ])
 def test_bad_spec_files_are_one_line_errors(tmp_path, edit, message):
     root = _copy_specs(tmp_path)
@@ -106,3 +107,15 @@ def test_unknown_tasks_and_missing_files(tmp_path):
         load_task_spec("langtable", "fly_red_moon")
     with pytest.raises(SwmctlError, match="missing"):
         load_task_spec("langtable", "reach_red_moon", directory=tmp_path)
+
+
+def test_subgoal_objective_comes_from_the_spec_unless_the_command_line_says():
+    from swmctl.planning.value import objective_for
+
+    grasp, place = load_task_spec("ogbench", "stack_blue_yellow").subgoals
+    assert grasp.objective is None and place.objective == "prob"  # measured: docs/planning.md
+    assert objective_for(grasp, None) == "logprob" and objective_for(place, None) == "prob"
+    assert objective_for(place, "logprob") == "logprob"  # --objective applies to every subgoal
+    reach = load_task_spec("langtable", "reach_blue_cube").subgoals[0]
+    assert objective_for(reach, None) == "logprob"
+

@@ -24,6 +24,7 @@ from swmctl.evaluation.envs import check_task, make_eval_env, success_of
 from swmctl.data.manifest import read_json
 from swmctl.evaluation.intervals import wilson_interval
 from swmctl.evaluation.records import load_episode_record
+from swmctl.planning.spec import OBJECTIVES
 from swmctl.utils.io import atomic_path, write_json_atomic
 from swmctl.utils.threads import choose_threads
 
@@ -57,7 +58,9 @@ class EvalConfig:
     proposals: int = 1
     max_steps: int | None = None
     subgoal_policies: tuple[str, ...] = ()
-    objective: str = "logprob"  # the planning value: sum of W log p(desired), or "prob" (the paper's)
+    # the planning value: "logprob" (sum of W log p(desired)) or "prob" (the paper's) for every
+    # subgoal; None: each subgoal's spec (logprob unless it says objective: prob)
+    objective: str | None = None
 
     def identity(self) -> dict[str, Any]:
         """Everything but the seeds: a resumed run must match it."""
@@ -81,9 +84,8 @@ class EvalConfig:
         if not 1 <= self.execute <= self.horizon:
             raise SwmctlError(f"--execute must be in [1, {self.horizon}], got {self.execute}")
         check_task(self.world, self.task, self.ood)
-        from swmctl.planning.value import check_objective  # torch: imported when an evaluation runs
-
-        check_objective(self.objective)
+        if self.objective is not None and self.objective not in OBJECTIVES:
+            raise SwmctlError(f"unknown objective {self.objective!r}: choose {' or '.join(OBJECTIVES)}")
         if self.subgoal_policies:
             self._check_subgoal_policies()
 

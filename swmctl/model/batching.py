@@ -57,6 +57,9 @@ class Batch:
     target_now: torch.Tensor  # (Q, R + 1, 2)
     target_future: torch.Tensor  # (Q, R + 1, 2)
     target_mask: torch.Tensor  # (Q, R + 1) bool
+    # The same objects' positions after each action (Q, T, R + 1, 2), T the batch's action length:
+    # the per-step supervision of the dynamics (valid where action_mask and target_mask are).
+    target_path: torch.Tensor | None = None
     # Rows with the same non-negative id ask one question about one start frame after different
     # counterfactual branches (the pairs of the ranking loss and metrics); -1 elsewhere.
     pair_group: torch.Tensor | None = None  # (Q,)
@@ -200,6 +203,7 @@ class GroupedBatcher:
         must share their collection, seed and start)."""
         ds = self.ds
         imgs, idx, questions, acts, labels, fams, hs, tn, tf, tm, pg = [], [], [], [], [], [], [], [], [], [], []
+        paths: list[np.ndarray] = []  # (h, R + 1, 2) per row
         for b, rows in enumerate(groups):
             r0 = rows[0]
             ep = self.cache.get(int(ds.collections[r0]), int(ds.seeds[r0]))
@@ -219,10 +223,11 @@ class GroupedBatcher:
                         raise SwmctlError(f"row {int(r)} refers to branch {br} of seed {int(ds.seeds[r])}, "
                                           "whose episode has no branches")
                     acts.append(ep["branch_actions"][br, :h])
-                    fpos = ep["branch_positions"][br, h]
+                    steps = ep["branch_positions"][br, 1:h + 1]
                 else:
                     acts.append(ep["actions"][start:start + h])
-                    fpos = pos[start + h]
+                    steps = pos[start + 1:start + h + 1]
+                fpos = steps[-1] if h else pos[start]
                 labels.append(bool(ds.answers[r]))
                 fams.append(ds.family_names[ds.family_codes[r]])
                 hs.append(h)
@@ -230,10 +235,13 @@ class GroupedBatcher:
                 now = np.zeros((self.n_roles + 1, 2), np.float32)
                 fut = np.zeros_like(now)
                 mask = np.zeros(self.n_roles + 1, bool)
+                cols = np.full(self.n_roles + 1, pos.shape[1] - 1)  # unnamed roles: the robot, masked
                 for k, o in enumerate(objs):
                     j = pos.shape[1] - 1 if o == ROBOT else o
                     now[k], fut[k], mask[k] = pos[start, j], fpos[j], True
+                    cols[k] = j
                 now[-1], fut[-1], mask[-1] = pos[start, -1], fpos[-1], True
+                paths.append(steps[:, cols])
                 tn.append(now)
                 tf.append(fut)
                 tm.append(mask)
@@ -242,9 +250,11 @@ class GroupedBatcher:
         adim = self.stats.dim
         act = np.zeros((len(acts), t, adim), np.float32)
         amask = np.zeros((len(acts), t), bool)
+        path = np.zeros((len(acts), t, self.n_roles + 1, 2), np.float32)
         for i, a in enumerate(acts):
             n = min(len(a), t)
             act[i, :n], amask[i, :n] = a[:n], True
+            path[i, :n] = paths[i][:n]
         actions = self.stats.normalize(torch.from_numpy(act)) * torch.from_numpy(amask)[..., None]
         return Batch(
             pixel_values=torch.from_numpy(np.stack(imgs)).permute(0, 3, 1, 2).float() / 255.0,
@@ -252,4 +262,4 @@ class GroupedBatcher:
             actions=actions, action_mask=torch.from_numpy(amask), labels=torch.tensor(labels, dtype=torch.long),
             families=fams, questions=questions, horizons=torch.tensor(hs), target_now=torch.from_numpy(np.stack(tn)),
             target_future=torch.from_numpy(np.stack(tf)), target_mask=torch.from_numpy(np.stack(tm)),
-            pair_group=torch.tensor(pg, dtype=torch.long))
+            pair_group=torch.tensor(pg, dtype=torch.long), target_path=torch.from_numpy(path))

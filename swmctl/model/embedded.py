@@ -39,7 +39,7 @@ class EmbeddedSWMConfig(PretrainedConfig):
                  max_question_len: int = 32, head_hidden: int = 256, n_answers: int = 2,
                  pad_token_id: int = 0, compositional_roles: bool = False, action_path: bool = False,
                  colour_prior: bool = False, colour_bins: int = HUE_BINS, hue_token_ids: list[int] | None = None,
-                 **kwargs):
+                 path_head: bool = False, **kwargs):
         self.vocab_size = vocab_size
         # Colour words mean their RGB value (swmctl.model.colour_prior): hue tokens share one learned
         # embedding, and a role's attention logits gain a fixed hue match between its colour word
@@ -57,6 +57,10 @@ class EmbeddedSWMConfig(PretrainedConfig):
         # dynamics where the robot is at every step instead of leaving the integration to
         # attention, which is what deciding contact with a block needs.
         self.action_path = action_path
+        # A head on the dynamics' action tokens predicts every object's image position after each
+        # action (trained on the per-step states, TrainConfig.path_weight): contact between two
+        # pushed blocks is decided along the way, and only the end position was supervised.
+        self.path_head = path_head
         self.action_dim = action_dim
         self.max_actions = max_actions
         self.image_size = list(image_size)
@@ -173,6 +177,7 @@ class EmbeddedSWM(PreTrainedModel):
         self.dynamics = nn.TransformerEncoder(_encoder_layer(d, config.n_heads), config.dynamics_layers,
                                               enable_nested_tensor=False)
         self.delta = nn.Linear(d, 2)
+        self.path_delta = nn.Linear(d, 2 * (config.n_roles + 1)) if getattr(config, "path_head", False) else None
         n_obj = config.n_roles + 1
         # q, object features, positions now / after / moved, the A-B offsets, offsets to the robot
         head_in = d + n_obj * d + 6 * n_obj + (4 if n_obj > 2 else 0) + 4 * (n_obj - 1)
@@ -263,7 +268,8 @@ class EmbeddedSWM(PreTrainedModel):
             # actions are zero-padded past each row's length, so the running sum stops there
             act = act + self.path_projector(torch.cumsum(actions * action_mask.unsqueeze(-1).to(actions.dtype), 1) / 8.0)
         pad = torch.cat([torch.zeros(qn, n_obj, dtype=torch.bool, device=actions.device), ~action_mask.bool()], 1)
-        out = self.dynamics(torch.cat([obj, act], 1), src_key_padding_mask=pad)[:, :n_obj]
+        tokens = self.dynamics(torch.cat([obj, act], 1), src_key_padding_mask=pad)
+        out = tokens[:, :n_obj]
         future = now + self.delta(out)
         rel_now = now[:, :-1] - now[:, -1:]  # every named object relative to the robot
         rel_future = future[:, :-1] - future[:, -1:]
@@ -276,6 +282,8 @@ class EmbeddedSWM(PreTrainedModel):
         h = self.head_in(x) * gamma + beta
         result = {"logits": self.head(h), "object_now": now, "object_future": future,
                   "object_features": pooled, "object_future_features": out}
+        if self.path_delta is not None:  # (Q, T, n_obj, 2): positions after each action
+            result["object_path"] = now[:, None] + self.path_delta(tokens[:, n_obj:]).view(qn, t, n_obj, 2)
         if return_attention:
             result["attention"] = attended[2].view(qn, n_obj, *keys.shape[2:])
         return result

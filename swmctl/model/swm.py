@@ -167,9 +167,12 @@ class SemanticWorldModel:
 
     # -- the model ------------------------------------------------------------------------------
     def loss(self, batch: Batch, aux_weight: float = 1.0,
-             network: torch.nn.Module | None = None, rank_weight: float = 0.0) -> tuple[torch.Tensor, dict[str, float]]:
+             network: torch.nn.Module | None = None, rank_weight: float = 0.0,
+             path_weight: float = 0.0) -> tuple[torch.Tensor, dict[str, float]]:
         """Cross-entropy on the answer + ``aux_weight`` x the attention position loss
-        + ``rank_weight`` x a pairwise ranking loss between branches of one start and question.
+        + ``rank_weight`` x a pairwise ranking loss between branches of one start and question
+        + ``path_weight`` x the squared error of the positions predicted after every action (the
+        network's ``object_path``, where it has a path head).
 
         ``network`` is this model's network as wrapped for distributed training, if it is.
         """
@@ -187,8 +190,13 @@ class SemanticWorldModel:
             aux = ce.new_zeros(())
         acc = (out["logits"].argmax(-1) == batch.labels).float().mean()
         rank = pairwise_rank_loss(out["logits"], batch.labels, batch.pair_group) if rank_weight else ce.new_zeros(())
-        return ce + aux_weight * aux + rank_weight * rank, {"ce": ce.item(), "aux": aux.item(), "rank": rank.item(),
-                                                             "acc": acc.item()}
+        path = ce.new_zeros(())
+        if path_weight and "object_path" in out and batch.target_path is not None:
+            valid = (batch.action_mask[:, :, None] & batch.target_mask[:, None, :])[..., None].to(ce.dtype)
+            err = ((out["object_path"] - batch.target_path) ** 2 * valid).sum()
+            path = err / (valid.sum() * 2).clamp(min=1.0)
+        total = ce + aux_weight * aux + rank_weight * rank + path_weight * path
+        return total, {"ce": ce.item(), "aux": aux.item(), "rank": rank.item(), "path": path.item(), "acc": acc.item()}
 
     @property
     def device(self) -> torch.device:

@@ -54,6 +54,8 @@ class TrainConfig:
     questions_per_image: int = 16
     aux_weight: float = 1.0  # attention position supervision (training-time aid)
     rank_weight: float = 1.0  # pairwise ranking loss between branches of one start and question
+    # Squared error of every object's position after each action (needs model: {path_head: true}).
+    path_weight: float = 0.0
     branch_group_prob: float = 0.5  # share of a batch's frames drawn as whole branch question groups
     rank_eval_groups: int = 1000  # held-out branch question groups for the AUC logged at each eval
     # Share of training frames whose hues (and their questions' hue tokens) are turned together
@@ -181,6 +183,8 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         if not getattr(model.config, "colour_prior", False):
             raise SwmctlError("hue_augment needs the colour prior (model: {colour_prior: true})")
         hue_ids = torch.tensor(model.config.hue_token_ids)
+    if cfg.path_weight and not getattr(model.config, "path_head", False):
+        raise SwmctlError("path_weight needs the per-step position head (model: {path_head: true})")
     hue_rng = np.random.default_rng(cfg.seed * 7919 + step)
     clock = CheckpointClock(elapsed0, cfg.first_checkpoint_minutes * 60, cfg.checkpoint_minutes * 60)
     stopping = should_stop or (lambda: False)
@@ -197,7 +201,8 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         for group in opt.param_groups:
             group["lr"] = lr
         with acc.autocast():
-            loss, m = model.loss(batch, cfg.aux_weight, network=network, rank_weight=cfg.rank_weight)
+            loss, m = model.loss(batch, cfg.aux_weight, network=network, rank_weight=cfg.rank_weight,
+                                 path_weight=cfg.path_weight)
         acc.backward(loss)
         if cfg.grad_clip:
             acc.clip_grad_norm_(network.parameters(), cfg.grad_clip)
@@ -304,7 +309,7 @@ def check_train_numbers(cfg: TrainConfig) -> None:
     validate.seed("seed", cfg.seed)
     for name in ("warmup_steps", "threads"):
         validate.count(name, getattr(cfg, name), minimum=0)
-    for name in ("weight_decay", "aux_weight", "grad_clip"):
+    for name in ("weight_decay", "aux_weight", "path_weight", "grad_clip"):
         validate.number(name, getattr(cfg, name), lo=0)
     validate.positive("checkpoint_minutes", cfg.checkpoint_minutes)
     validate.positive("first_checkpoint_minutes", cfg.first_checkpoint_minutes)

@@ -19,7 +19,7 @@ import torch
 
 from swmctl.planning.base import Planner, PlanResult
 from swmctl.planning.spec import TaskSpec
-from swmctl.planning.value import DEFAULT_OBJECTIVE, Scorer, ValueFunction, check_objective
+from swmctl.planning.value import Scorer, ValueFunction, check_objective
 
 
 class Proposer(Protocol):
@@ -74,7 +74,7 @@ class PlanningAgent:
 
     def __init__(self, model: Scorer, spec: TaskSpec | None, planner: Planner | None, horizon: int = 16,
                  subchunk: int = 8, execute: int = 4, proposer: Proposer | None = None,
-                 proposals: int = 1, seed: int = 0, objective: str = DEFAULT_OBJECTIVE) -> None:
+                 proposals: int = 1, seed: int = 0, objective: str | None = None) -> None:
         if planner is None and proposer is None:
             raise ValueError("an agent needs a planner, a proposer, or both")
         if not 1 <= execute <= horizon:

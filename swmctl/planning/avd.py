@@ -22,22 +22,21 @@ from swmctl.errors import SwmctlError
 from swmctl.planning.base import PlanResult, register
 from swmctl.planning.mppi import MPPIPlanner
 from swmctl.planning.spec import Subgoal
-from swmctl.planning.value import (DEFAULT_OBJECTIVE, Scorer, SubgoalValue, ValueFunction, check_objective,
-                                   desired_log_probs)
+from swmctl.planning.value import Scorer, SubgoalValue, ValueFunction, desired_log_probs, objective_for
 
 
 class AVDValue(SubgoalValue):
     """The value MPPI calls: (N, T, A) raw chunks -> (N,)."""
 
     def __init__(self, avd: Any, model: Scorer, image: np.ndarray, subgoal: Subgoal, horizon: int, seed: int,
-                 objective: str = DEFAULT_OBJECTIVE) -> None:
+                 objective: str | None = None) -> None:
         if image is None:
             raise SwmctlError("the avd planner needs the current frame (a ValueFunction built with an image)")
         if horizon != avd.config.chunk:
             raise SwmctlError(f"the AVD model predicts after {avd.config.chunk} actions, the planner plans {horizon}")
         super().__init__(model, subgoal, horizon)
         self.avd, self.image, self.seed = avd, image, int(seed)
-        self.objective = check_objective(objective)
+        self.objective = objective_for(subgoal, objective)
         self.last_frames: np.ndarray | None = None  # camera-size predictions of the last call
 
     @property
@@ -88,7 +87,7 @@ class AVDPlanner(MPPIPlanner):
         gen = generator if generator is not None else torch.Generator().manual_seed(0)
         seed = int(torch.randint(0, 2 ** 31 - 1, (1,), generator=gen))
         av = AVDValue(self.avd, value.model, value.image, value.subgoal, value.horizon, seed,
-                      objective=getattr(value, "objective", DEFAULT_OBJECTIVE))
+                      objective=getattr(value, "objective", None))
         result = super().plan(av, proposals, gen)  # type: ignore[arg-type]
         if self.strips_dir is not None and self.saved_strips < self.strips:
             self.save_strip(av, torch.from_numpy(result.actions)[None])

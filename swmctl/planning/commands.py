@@ -48,7 +48,7 @@ def planner_settings(name: str, world: str, overrides: dict[str, Any]) -> dict[s
 
 def run_plan(model: Path | None, task: str | None, image: Path | None, planner: str, proposal: Path | None,
              settings: Sequence[str] | None, out: Path, subgoal: int, horizon: int, subchunk: int, seed: int,
-             json_out: bool, objective: str = "logprob") -> None:
+             json_out: bool, objective: str | None = None) -> None:
     import torch
 
     from swmctl.model.commands import resolve_checkpoint
@@ -90,7 +90,7 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
         np.save(tmp, result.actions)
     with torch.no_grad():
         p_after = value.desired_probs(torch.from_numpy(result.actions)[None])[0, -1].numpy()
-    report = {"task": task, "subgoal": goal.name, "planner": planner, "settings": pl.__dict__, "objective": objective,
+    report = {"task": task, "subgoal": goal.name, "planner": planner, "settings": pl.__dict__, "objective": value.objective,
               "value_before": result.value_before, "value_after": result.value, "value_max": value.max_value,
               "model_calls": result.model_calls, "seconds": round(result.seconds, 4), "actions_file": str(out),
               "actions": result.actions.tolist(),
@@ -103,7 +103,7 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
     console.print(f"planned actions ({result.actions.shape[0]} x {result.actions.shape[1]}):\n{result.actions}",
                   highlight=False)
     before = "n/a (no proposal)" if result.value_before is None else f"{result.value_before:.4f}"
-    console.print(f"{objective} value before {before}, after {result.value:.4f} (max {value.max_value:.2f}); "
+    console.print(f"{value.objective} value before {before}, after {result.value:.4f} (max {value.max_value:.2f}); "
                   f"{result.model_calls} batched model calls in {result.seconds:.3f} s; wrote {out}", highlight=False)
     for q, p in zip(goal.questions, p_after):
         console.print(f"  p(desired) after all {horizon} actions = {p:.3f}  {q}", highlight=False)
@@ -113,7 +113,7 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
              ood: bool, out: Path | None, workers: int, videos: int, settings: Sequence[str] | None,
              execute: int, horizon: int, subchunk: int, proposals: int, max_steps: int | None,
              progress: bool, json_out: bool, report: bool = True, avd: Path | None = None,
-             objective: str = "logprob") -> dict[str, Any]:
+             objective: str | None = None) -> dict[str, Any]:
     from swmctl.evaluation.runner import EvalConfig, evaluate
     from swmctl.model.commands import resolve_checkpoint
     from swmctl.utils.seeds import parse_seed_spec

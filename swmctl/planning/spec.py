@@ -26,7 +26,10 @@ from swmctl.errors import SwmctlError
 from swmctl.utils.io import read_yaml_mapping
 
 _FAMILY_KEYS = {"world", "slots", "subgoals"}
-_SUBGOAL_KEYS = {"name", "done_threshold", "questions"}
+_SUBGOAL_KEYS = {"name", "done_threshold", "questions", "objective"}
+# What the planners maximise (swmctl.planning.value): the sum of W log p(desired) or of W p.
+OBJECTIVES = ("logprob", "prob")
+DEFAULT_OBJECTIVE = "logprob"
 _QUESTION_KEYS = {"family", "text", "slots", "template", "answer", "weight", "done", "each"}
 _PLACEHOLDER = re.compile(r"\{(\w+)\}")
 
@@ -46,6 +49,7 @@ class Subgoal:
     name: str
     terms: tuple[Term, ...]
     done_threshold: float = 0.9
+    objective: str | None = None  # the spec's choice for this subgoal; None: DEFAULT_OBJECTIVE
 
     @property
     def questions(self) -> list[str]:
@@ -192,9 +196,12 @@ def build_subgoals(path: Path, values: Mapping[str, Any]) -> tuple[str, tuple[Su
                                   desired, weight / len(members), done))
         if not any(t.done for t in terms):
             raise SwmctlError(f"{where}: no question is marked done: true (the completion test)")
+        objective = g.get("objective")
+        if objective is not None and objective not in OBJECTIVES:
+            raise SwmctlError(f"{where}: objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
         name = _PLACEHOLDER.sub(lambda m: text_values.get(m.group(1), m.group(0)),
                                 str(g.get("name", f"subgoal {gi + 1}")))
-        out.append(Subgoal(name, tuple(terms), float(thr)))
+        out.append(Subgoal(name, tuple(terms), float(thr), objective))
     return world, tuple(out)
 
 

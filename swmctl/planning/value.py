@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from swmctl.errors import SwmctlError
-from swmctl.planning.spec import Subgoal
+from swmctl.planning.spec import DEFAULT_OBJECTIVE, OBJECTIVES, Subgoal
 
 
 class Scorer(Protocol):
@@ -41,15 +41,20 @@ class Scorer(Protocol):
     # a scorer without it gets log(clamped p).
 
 
-OBJECTIVES = ("logprob", "prob")
-DEFAULT_OBJECTIVE = "logprob"
 _P_FLOOR = 1e-12  # log-value of a scorer that only gives probabilities: p clamped here
 
 
-def check_objective(objective: str) -> str:
-    if objective not in OBJECTIVES:
+def check_objective(objective: str | None) -> str | None:
+    """``objective`` if it is one of OBJECTIVES or None (each subgoal's own), else a one-line error."""
+    if objective is not None and objective not in OBJECTIVES:
         raise SwmctlError(f"unknown objective {objective!r}: choose {' or '.join(OBJECTIVES)}")
     return objective
+
+
+def objective_for(subgoal: Subgoal, objective: str | None) -> str:
+    """The objective a plan for ``subgoal`` maximises: ``objective`` if given (a command-line
+    choice for every subgoal), else the subgoal's spec, else DEFAULT_OBJECTIVE."""
+    return check_objective(objective) or subgoal.objective or DEFAULT_OBJECTIVE
 
 
 def prefix_lengths(horizon: int, subchunk: int) -> list[int]:
@@ -107,11 +112,12 @@ class ValueFunction(SubgoalValue):
 
     def __init__(self, model: Scorer, image: np.ndarray, subgoal: Subgoal, horizon: int = 16,
                  subchunk: int = 8, features: torch.Tensor | None = None,
-                 objective: str = DEFAULT_OBJECTIVE) -> None:
+                 objective: str | None = None) -> None:
         """``features`` from ``model.encode_image(image)`` skip encoding the image again;
-        ``objective`` is "logprob" (sum of W log p) or "prob" (the paper's sum of W p)."""
+        ``objective`` is "logprob" (sum of W log p), "prob" (the paper's sum of W p) or None (the
+        subgoal's own, see ``objective_for``)."""
         super().__init__(model, subgoal, horizon)
-        self.objective = check_objective(objective)
+        self.objective = objective_for(subgoal, objective)
         self.image = image  # the current frame, for planners that predict frames from it (avd)
         self.subchunk = int(subchunk)
         self.prefixes = prefix_lengths(self.horizon, self.subchunk)

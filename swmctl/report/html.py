@@ -102,7 +102,8 @@ def eval_section(ev: EvalRun, page_dir: Path) -> str:
     parts = [f'<h3 id="{anchor(ev.folder)}">{esc(ev.label)} <span class="muted">({esc(ev.folder)})</span></h3>',
              f'<p class="muted">world {esc(c.get("world"))}, model {esc(c.get("model") or "-")}, policy '
              f'{esc(c.get("policy") or "-")}, horizon {esc(c.get("horizon"))}, execute {esc(c.get("execute"))}, '
-             f'planner settings {esc(c.get("planner_settings") or {})}</p>']
+             f'planner settings {esc(c.get("planner_settings") or {})}'
+             + (f', value {esc(c.get("objective", "prob") or "per subgoal spec")}' if c.get("planner") else "") + '</p>']
     rows, classes = [], []
     for r in ev.episodes:
         s = int(r["seed"])

@@ -12,6 +12,10 @@ subgoals:
         done: true
   - name: put the {a} on the {b}
     done_threshold: 0.9
+    # The paper's sum of W p, not the log: placing trades "grasped" against "on top", and the log
+    # ranked placing candidates at corr 0.09 with the true progress against 0.80 for the sum
+    # (benchmarks/value_ranking.py --world ogbench, docs/planning.md).
+    objective: prob
     questions:
       - family: cube_on_cube
         slots: {a: a, b: b}
