@@ -24,7 +24,7 @@ from swmctl.evaluation.envs import check_task, make_eval_env, success_of
 from swmctl.data.manifest import read_json
 from swmctl.evaluation.intervals import wilson_interval
 from swmctl.evaluation.records import load_episode_record
-from swmctl.planning.spec import OBJECTIVES
+from swmctl.planning.spec import check_objective
 from swmctl.utils.io import atomic_path, write_json_atomic
 from swmctl.utils.threads import choose_threads
 
@@ -84,8 +84,7 @@ class EvalConfig:
         if not 1 <= self.execute <= self.horizon:
             raise SwmctlError(f"--execute must be in [1, {self.horizon}], got {self.execute}")
         check_task(self.world, self.task, self.ood)
-        if self.objective is not None and self.objective not in OBJECTIVES:
-            raise SwmctlError(f"unknown objective {self.objective!r}: choose {' or '.join(OBJECTIVES)}")
+        check_objective(self.objective)
         if self.subgoal_policies:
             self._check_subgoal_policies()
 

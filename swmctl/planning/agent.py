@@ -18,8 +18,8 @@ import numpy as np
 import torch
 
 from swmctl.planning.base import Planner, PlanResult
-from swmctl.planning.spec import TaskSpec
-from swmctl.planning.value import Scorer, ValueFunction, check_objective
+from swmctl.planning.spec import TaskSpec, check_objective
+from swmctl.planning.value import Scorer, ValueFunction
 
 
 class Proposer(Protocol):

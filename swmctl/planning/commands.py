@@ -56,7 +56,8 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
     from swmctl.model.swm import SemanticWorldModel
     from swmctl.planning.base import get_planner
     from swmctl.planning.spec import load_task_spec
-    from swmctl.planning.value import ValueFunction, check_objective
+    from swmctl.planning.spec import check_objective
+    from swmctl.planning.value import ValueFunction
 
     if task is None or image is None:
         raise SwmctlError("usage: swmctl plan --task TASK --image IMG.png [--model RUN_DIR] [--planner mppi|gradient]")
@@ -125,7 +126,7 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
     if len(policies) > 1 and (proposals != 1 or planner == "idql"):
         raise SwmctlError("one --policy per subgoal goes with --proposals 1 and a planner other than idql")
     check_chunk_options(horizon, subchunk, execute)
-    from swmctl.planning.value import check_objective
+    from swmctl.planning.spec import check_objective
 
     check_objective(objective)
     validate.count("--proposals", proposals)

@@ -30,6 +30,13 @@ _SUBGOAL_KEYS = {"name", "done_threshold", "questions", "objective"}
 # What the planners maximise (swmctl.planning.value): the sum of W log p(desired) or of W p.
 OBJECTIVES = ("logprob", "prob")
 DEFAULT_OBJECTIVE = "logprob"
+
+
+def check_objective(objective: str | None) -> str | None:
+    """``objective`` if it is one of OBJECTIVES or None (each subgoal's own), else a one-line error."""
+    if objective is not None and objective not in OBJECTIVES:
+        raise SwmctlError(f"unknown objective {objective!r}: choose {' or '.join(OBJECTIVES)}")
+    return objective
 _QUESTION_KEYS = {"family", "text", "slots", "template", "answer", "weight", "done", "each"}
 _PLACEHOLDER = re.compile(r"\{(\w+)\}")
 

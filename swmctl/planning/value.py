@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from swmctl.errors import SwmctlError
-from swmctl.planning.spec import DEFAULT_OBJECTIVE, OBJECTIVES, Subgoal
+from swmctl.planning.spec import DEFAULT_OBJECTIVE, Subgoal, check_objective
 
 
 class Scorer(Protocol):
@@ -42,13 +42,6 @@ class Scorer(Protocol):
 
 
 _P_FLOOR = 1e-12  # log-value of a scorer that only gives probabilities: p clamped here
-
-
-def check_objective(objective: str | None) -> str | None:
-    """``objective`` if it is one of OBJECTIVES or None (each subgoal's own), else a one-line error."""
-    if objective is not None and objective not in OBJECTIVES:
-        raise SwmctlError(f"unknown objective {objective!r}: choose {' or '.join(OBJECTIVES)}")
-    return objective
 
 
 def objective_for(subgoal: Subgoal, objective: str | None) -> str:
