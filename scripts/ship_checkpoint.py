@@ -15,6 +15,7 @@ import json
 import shutil
 from pathlib import Path
 
+from swmctl.evaluation.records import objective_label
 from swmctl.pretrained import PACKAGE_ROOT as ROOT
 from swmctl.utils.io import atomic_dir
 
@@ -37,7 +38,7 @@ def success_line(folder: Path) -> str:
     c, a = info["config"], info["aggregated"]
     agent = (c["planner"] or "policy alone") + (" + base policy" if c["planner"] and c["policy"] else "")
     if c["planner"]:  # evaluations from before the objective existed planned on probabilities
-        agent += f" (value {c.get('objective', 'prob') or 'per subgoal spec'})"
+        agent += f" (value {objective_label(c)})"
     lo, hi = a["ci95"]
     return (f"closed loop {c['task']}{' (ood)' if c['ood'] else ''}, {agent}: {a['successes']}/{a['episodes']} = "
             f"{a['pc_success']:.0f}% [{lo:.0f}, {hi:.0f}] (95% Wilson), seeds {min(c['seeds'])}-{max(c['seeds'])}")

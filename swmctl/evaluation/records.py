@@ -19,6 +19,12 @@ FIELDS: dict[str, tuple[tuple[type, ...], str]] = {
 }
 
 
+def objective_label(config: dict[str, Any]) -> str:
+    """The planning value an evaluation's ``eval_config.json`` used, in words: written before the
+    field existed means "prob"; null means each subgoal's spec."""
+    return config.get("objective", "prob") or "per subgoal spec"
+
+
 def load_episode_record(path: Path) -> dict[str, Any]:
     rec = read_json(path, "episode record")
     hint = "; delete it to run that episode again"

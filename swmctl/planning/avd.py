@@ -22,7 +22,7 @@ from swmctl.errors import SwmctlError
 from swmctl.planning.base import PlanResult, register
 from swmctl.planning.mppi import MPPIPlanner
 from swmctl.planning.spec import Subgoal
-from swmctl.planning.value import Scorer, SubgoalValue, ValueFunction, desired_log_probs, objective_for
+from swmctl.planning.value import Scorer, SubgoalValue, ValueFunction, desired_terms
 
 
 class AVDValue(SubgoalValue):
@@ -34,14 +34,9 @@ class AVDValue(SubgoalValue):
             raise SwmctlError("the avd planner needs the current frame (a ValueFunction built with an image)")
         if horizon != avd.config.chunk:
             raise SwmctlError(f"the AVD model predicts after {avd.config.chunk} actions, the planner plans {horizon}")
-        super().__init__(model, subgoal, horizon)
+        super().__init__(model, subgoal, horizon, objective)
         self.avd, self.image, self.seed = avd, image, int(seed)
-        self.objective = objective_for(subgoal, objective)
         self.last_frames: np.ndarray | None = None  # camera-size predictions of the last call
-
-    @property
-    def max_value(self) -> float:
-        return 0.0 if self.objective == "logprob" else float(self._weights.sum())
 
     def predict(self, actions: torch.Tensor) -> np.ndarray:
         """Camera-size uint8 frames predicted after each chunk (the same noise per index every call)."""
@@ -51,11 +46,8 @@ class AVDValue(SubgoalValue):
         """sum_q W_q p(desired_q) (or W_q log p, the log objective) of the SWM's zero-horizon answers
         about ``frame``."""
         no_actions = torch.zeros(1, 0, self.action_dim)
-        if self.objective == "logprob":
-            terms = desired_log_probs(self.model, frame, no_actions, self.subgoal.questions, [0], self._desired)[0, 0]
-        else:
-            p = self.model.score(frame, no_actions, self.subgoal.questions, [0])[0, 0]
-            terms = torch.where(self._desired.to(p.device), p, 1.0 - p)
+        terms = desired_terms(self.model, frame, no_actions, self.subgoal.questions, [0], self._desired,
+                              self.objective)[0, 0]
         return float((terms.cpu() * self._weights).sum())
 
     def __call__(self, actions: torch.Tensor) -> torch.Tensor:

@@ -76,12 +76,29 @@ def desired_log_probs(model: Scorer, image: np.ndarray | None, actions: torch.Te
     return torch.nn.functional.logsigmoid(torch.where(desired.to(z.device), z, -z))
 
 
-class SubgoalValue:
-    """What every planning value shares: a subgoal's desired answers and weights, the model's action
-    bounds, the check of a candidate batch's shape, clamping, and a count of model calls."""
+def desired_terms(model: Scorer, image: np.ndarray | None, actions: torch.Tensor, questions: Sequence[str],
+                  prefixes: Sequence[int], desired: torch.Tensor, objective: str,
+                  features: torch.Tensor | None = None) -> torch.Tensor:
+    """The value's terms, (N, P, Q) from one model call: log p(desired) for "logprob", p(desired)
+    for "prob"."""
+    if objective == "logprob":
+        return desired_log_probs(model, image, actions, questions, prefixes, desired, features)
+    p = model.score(image, actions, questions, prefixes, image_features=features)
+    return torch.where(desired.to(p.device), p, 1.0 - p)
 
-    def __init__(self, model: Scorer, subgoal: Subgoal, horizon: int) -> None:
+
+class SubgoalValue:
+    """What every planning value shares: a subgoal's desired answers and weights, the objective,
+    the model's action bounds, the check of a candidate batch's shape, clamping, and a count of
+    model calls. ``prefixes`` are the action counts whose answers the value sums (the full chunk
+    unless a subclass says more)."""
+
+    def __init__(self, model: Scorer, subgoal: Subgoal, horizon: int, objective: str | None = None) -> None:
+        """``objective`` is "logprob" (sum of W log p), "prob" (the paper's sum of W p) or None (the
+        subgoal's own, see ``objective_for``)."""
         self.model, self.subgoal, self.horizon = model, subgoal, int(horizon)
+        self.objective = objective_for(subgoal, objective)
+        self.prefixes = [self.horizon]
         stats = model.action_stats
         self.low = torch.tensor(stats.low, dtype=torch.float32)
         self.high = torch.tensor(stats.high, dtype=torch.float32)
@@ -89,6 +106,18 @@ class SubgoalValue:
         self._desired = torch.from_numpy(subgoal.desired)
         self._weights = torch.from_numpy(subgoal.weights)
         self.calls = 0
+
+    @property
+    def max_value(self) -> float:
+        """V when every desired answer has probability 1 (the value's scale)."""
+        return 0.0 if self.objective == "logprob" else float(self._weights.sum()) * len(self.prefixes)
+
+    def _terms(self, image: np.ndarray | None, actions: torch.Tensor, objective: str,
+               features: torch.Tensor | None = None) -> torch.Tensor:
+        """``desired_terms`` of this subgoal on the planner's device, counted as one model call."""
+        self.calls += 1
+        return desired_terms(self.model, image, actions, self.subgoal.questions, self.prefixes, self._desired,
+                             objective, features).to(self._weights.device)
 
     def check_candidates(self, actions: torch.Tensor) -> None:
         if actions.ndim != 3 or actions.shape[1:] != (self.horizon, self.action_dim):
@@ -107,10 +136,8 @@ class ValueFunction(SubgoalValue):
                  subchunk: int = 8, features: torch.Tensor | None = None,
                  objective: str | None = None) -> None:
         """``features`` from ``model.encode_image(image)`` skip encoding the image again;
-        ``objective`` is "logprob" (sum of W log p), "prob" (the paper's sum of W p) or None (the
-        subgoal's own, see ``objective_for``)."""
-        super().__init__(model, subgoal, horizon)
-        self.objective = objective_for(subgoal, objective)
+        ``objective`` as in ``SubgoalValue``."""
+        super().__init__(model, subgoal, horizon, objective)
         self.image = image  # the current frame, for planners that predict frames from it (avd)
         self.subchunk = int(subchunk)
         self.prefixes = prefix_lengths(self.horizon, self.subchunk)
@@ -119,27 +146,18 @@ class ValueFunction(SubgoalValue):
                 features = model.encode_image(image)  # once per plan
         self.features = features
 
-    @property
-    def max_value(self) -> float:
-        """V when every desired answer has probability 1 (the value's scale)."""
-        return 0.0 if self.objective == "logprob" else float(self._weights.sum()) * len(self.prefixes)
-
     def desired_probs(self, actions: torch.Tensor) -> torch.Tensor:
-        """p(desired answer) for (N, T, A) raw actions: (N, P, Q), one batched model call."""
+        """p(desired answer) for (N, T, A) raw actions: (N, P, Q), one batched model call
+        (on the planner's device: a GPU model's answers come back)."""
         self.check_candidates(actions)
-        self.calls += 1
-        p = self.model.score(None, actions, self.subgoal.questions, self.prefixes, image_features=self.features)
-        p = p.to(self._weights.device)  # a GPU model's answers come back to the planner's device
-        return torch.where(self._desired, p, 1.0 - p)
+        return self._terms(None, actions, "prob", self.features)
 
     def desired_log_probs(self, actions: torch.Tensor) -> torch.Tensor:
         """log p(desired answer) for (N, T, A) raw actions: (N, P, Q), one batched model call."""
         self.check_candidates(actions)
-        self.calls += 1
-        return desired_log_probs(self.model, None, actions, self.subgoal.questions, self.prefixes, self._desired,
-                                 self.features).to(self._weights.device)
+        return self._terms(None, actions, "logprob", self.features)
 
     def __call__(self, actions: torch.Tensor) -> torch.Tensor:
         """V of each of the (N, T, A) raw candidates: (N,)."""
-        terms = self.desired_log_probs(actions) if self.objective == "logprob" else self.desired_probs(actions)
-        return (terms * self._weights).sum(dim=(1, 2))
+        self.check_candidates(actions)
+        return (self._terms(None, actions, self.objective, self.features) * self._weights).sum(dim=(1, 2))

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 from urllib.parse import quote
 
+from swmctl.evaluation.records import objective_label
 from swmctl.report import plots
 from swmctl.report.collect import EvalOnly, EvalRun, ReportInputs, TrainRun
 
@@ -103,7 +104,7 @@ def eval_section(ev: EvalRun, page_dir: Path) -> str:
              f'<p class="muted">world {esc(c.get("world"))}, model {esc(c.get("model") or "-")}, policy '
              f'{esc(c.get("policy") or "-")}, horizon {esc(c.get("horizon"))}, execute {esc(c.get("execute"))}, '
              f'planner settings {esc(c.get("planner_settings") or {})}'
-             + (f', value {esc(c.get("objective", "prob") or "per subgoal spec")}' if c.get("planner") else "") + '</p>']
+             + (f', value {esc(objective_label(c))}' if c.get("planner") else "") + '</p>']
     rows, classes = [], []
     for r in ev.episodes:
         s = int(r["seed"])
