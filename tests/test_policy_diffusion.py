@@ -309,3 +309,35 @@ def test_input_errors_are_one_line(store, tmp_path):
         PolicyTrainConfig.from_yaml(p)
     assert PolicyTrainConfig.from_yaml(None, {"max_steps": 5, "seed": None}).max_steps == 5
     assert not (tmp_path / "o").exists()  # nothing is written before the inputs check out
+
+
+def test_auxiliary_state_targets_train_the_encoder_and_are_checked(store, tmp_path):
+    # peg_xy is where the dot is drawn, so the encoder can learn to read it from the pixels
+    run = {**TINY_RUN, "use_state": False, "aux_state_keys": ["peg_xy"], "aux_weight": 1.0, "lr": 1e-2}
+    logs = []
+    summary = train_policy([store], TASK, tmp_path / "aux", run, max_steps=36, progress=False, on_log=logs.append)
+    aux = [r["aux_loss"] for r in logs if "aux_loss" in r]
+    assert len(aux) == 36 and np.mean(aux[-6:]) < np.mean(aux[:6]), aux
+    assert summary["val_aux_error"] is not None and np.isfinite(summary["val_aux_error"])
+    evals = [json.loads(x) for x in (tmp_path / "aux" / "log.jsonl").read_text().splitlines()]
+    assert all("val_aux_error" in r for r in evals)
+    policy = DiffusionPolicy.load(tmp_path / "aux" / "last")
+    assert policy.config.aux_state_keys == ("peg_xy",) and policy.config.aux_dim == 2
+    assert policy.network.aux_head is not None
+    assert "auxiliary prediction of peg_xy" in (tmp_path / "aux" / "last" / "README.md").read_text()
+    ep = synthetic_episode(0, 6)
+    chunk = policy.sample(ep.rgb[:2], None, n=2, generator=torch.Generator().manual_seed(0))
+    assert chunk.shape == (2, 16, 2)  # acting never needs the auxiliary state
+    # a resume must keep the targets it was trained with; unknown states and bad weights are one line
+    cases = [
+        (lambda: train_policy([store], TASK, tmp_path / "aux", {**run, "aux_state_keys": ["block_xy"]},
+                              max_steps=40, progress=False), "trained with aux_state_keys"),
+        (lambda: train_policy([store], TASK, tmp_path / "o", {**run, "aux_state_keys": ["block_yaw"]},
+                              max_steps=2, progress=False), "episode has no state 'block_yaw'"),
+        (lambda: train_policy([store], TASK, tmp_path / "o", {**run, "aux_weight": 0}, progress=False),
+         "aux_weight must be a positive number"),
+    ]
+    for fn, msg in cases:
+        with pytest.raises(SwmctlError, match=msg) as e:
+            fn()
+        assert "\n" not in str(e.value)

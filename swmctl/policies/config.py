@@ -65,6 +65,12 @@ class PolicyConfig:
     action_high: float = 0.03
     state_keys: tuple[str, ...] = ()
     state_dim: int = 0  # 0: image only
+    # Privileged per-step states the encoder learns to predict from the image during training
+    # only (an auxiliary loss; the policy never reads them when it acts). LangTable's block_xy
+    # teaches the encoder where each named block is, which 300 demonstrations of the denoising
+    # loss alone did not (docs/base-policy.md).
+    aux_state_keys: tuple[str, ...] = ()
+    aux_dim: int = 0
     obs_steps: int = 2
     horizon: int = 16  # actions[0] is the action to take at the latest observation
     # observation encoder: a GroupNorm ResNet over the stacked observation frames
@@ -117,7 +123,7 @@ class PolicyConfig:
 
 # Model fields the trainer sets from the data; a run's ``model:`` section may not override them.
 DATA_FIELDS = ("world", "task", "source_image_size", "action_dim", "action_low", "action_high", "state_keys",
-               "state_dim")
+               "state_dim", "aux_state_keys", "aux_dim")
 
 
 @dataclass
@@ -137,6 +143,10 @@ class PolicyTrainConfig:
     ema_max_decay: float = 0.9999
     random_shift: int = 4  # pixels of random-shift augmentation at the encoder's resolution
     use_state: bool = True  # feed the world's low-dimensional state (LangTable peg_xy, OGBench gripper)
+    # auxiliary targets: privileged states (e.g. [block_xy]) predicted from the encoder's image
+    # features at the latest observation, MSE on min-max normalised values, times aux_weight
+    aux_state_keys: tuple[str, ...] = ()
+    aux_weight: float = 1.0
     val_episodes: int = 8  # held out for the best-checkpoint denoising loss (at most 10% of episodes)
     val_noise_draws: int = 2
     eval_every: int = 200  # steps between held-out evaluations and checkpoints
@@ -173,6 +183,11 @@ class PolicyTrainConfig:
                 raise SwmctlError(f"{name} must be an integer >= 0, got {v!r}")
         if not (isinstance(self.lr, (int, float)) and self.lr > 0 and math.isfinite(self.lr)):
             raise SwmctlError(f"lr must be a positive number, got {self.lr!r}")
+        if not (isinstance(self.aux_weight, (int, float)) and not isinstance(self.aux_weight, bool)
+                and self.aux_weight > 0 and math.isfinite(self.aux_weight)):
+            raise SwmctlError(f"aux_weight must be a positive number, got {self.aux_weight!r}")
+        if not all(isinstance(k, str) and k for k in self.aux_state_keys):
+            raise SwmctlError(f"aux_state_keys must be a list of state names, got {list(self.aux_state_keys)!r}")
         if not (isinstance(self.max_minutes, (int, float)) and self.max_minutes > 0):
             raise SwmctlError(f"max_minutes must be > 0, got {self.max_minutes!r}")
         if len(self.betas) != 2 or not all(0 <= b < 1 for b in self.betas):
@@ -191,4 +206,5 @@ class PolicyTrainConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["betas"] = list(self.betas)
+        d["aux_state_keys"] = list(self.aux_state_keys)
         return d

@@ -184,15 +184,27 @@ class DiffusionPolicy:
         Noise and timesteps are drawn from ``generator`` (on the CPU, so runs are reproducible
         whatever the device).
         """
+        return self.loss_terms(frames, states, actions, generator, noise_samples, network)[0]
+
+    def loss_terms(self, frames: torch.Tensor, states: torch.Tensor | None, actions: torch.Tensor,
+                   generator: torch.Generator | None, noise_samples: int = 1, network: PolicyNetwork | None = None,
+                   aux_target: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(denoising loss of :meth:`loss`, auxiliary-state MSE against ``aux_target`` (B, aux_dim),
+        normalised, or None when no target is given); one encoder pass serves both."""
         net = self.network if network is None else network
-        cond = net.encode(frames, states)
+        cond, aux_pred = net.encode_with_aux(frames, states)
+        aux_loss = None
+        if aux_target is not None:
+            if aux_pred is None:
+                raise SwmctlError("this policy has no auxiliary head (its config has aux_dim 0)")
+            aux_loss = F.mse_loss(aux_pred, aux_target)
         b, k = len(actions), int(noise_samples)
         target = actions.repeat_interleave(k, 0)
         cond = cond.repeat_interleave(k, 0)
         noise = torch.randn(target.shape, generator=generator).to(target.device)
         t = torch.randint(0, self.config.num_train_timesteps, (b * k,), generator=generator).to(target.device)
         noisy = self.train_scheduler.add_noise(target, noise, t)
-        return F.mse_loss(net.denoise(noisy, t, cond), noise)
+        return F.mse_loss(net.denoise(noisy, t, cond), noise), aux_loss
 
     # -- sampling --------------------------------------------------------------------------------
     @torch.no_grad()
@@ -265,6 +277,8 @@ def model_card(policy: DiffusionPolicy, info: Mapping[str, Any]) -> str:
              f"{list(cfg.encoder_channels)} over {cfg.obs_steps} stacked {cfg.image_size[0]}x{cfg.image_size[1]} frames "
              f"(from {cfg.source_image_size[0]}x{cfg.source_image_size[1]}), ConditionalUnet1D {list(cfg.down_dims)}",
              f"- low-dim state: {', '.join(cfg.state_keys) if cfg.state_dim else 'none'}",
+             *([f"- trained with an auxiliary prediction of {', '.join(cfg.aux_state_keys)} from the image "
+                "(not read when acting)"] if cfg.aux_dim else []),
              f"- actions: chunks of {cfg.horizon} x {cfg.action_dim}, min-max normalised (normalization.json); "
              f"actions[0] is for the latest observation; clipped to [{cfg.action_low}, {cfg.action_high}]",
              f"- diffusion: DDPM {cfg.num_train_timesteps} steps ({cfg.beta_schedule}, epsilon) for training, "

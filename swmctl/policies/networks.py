@@ -183,15 +183,24 @@ class PolicyNetwork(nn.Module):
         cond_dim = cfg.obs_feature_dim + cfg.obs_steps * cfg.state_dim
         self.unet = ConditionalUnet1D(cfg.action_dim, cond_dim, tuple(cfg.down_dims), cfg.kernel_size, cfg.n_groups,
                                       cfg.step_embed_dim)
+        # training-only readout of privileged state from the image features (PolicyConfig.aux_state_keys)
+        self.aux_head = nn.Linear(cfg.obs_feature_dim, cfg.aux_dim) if cfg.aux_dim else None
 
     def encode(self, frames: torch.Tensor, states: torch.Tensor | None) -> torch.Tensor:
         """frames (B, obs_steps, 3, h, w) in [0, 1]; states (B, obs_steps, S) normalised, or None."""
-        feats = self.encoder(frames)
+        return self.encode_with_aux(frames, states)[0]
+
+    def encode_with_aux(self, frames: torch.Tensor,
+                        states: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The conditioning of :meth:`encode` and the auxiliary state prediction (None without an aux head)."""
+        image = self.encoder(frames)
+        aux = self.aux_head(image) if self.aux_head is not None else None
+        feats = image
         if self.config.state_dim:
             if states is None:
                 raise ValueError("this policy reads low-dimensional state; pass the observation states")
             feats = torch.cat([feats, states.flatten(1)], -1)
-        return feats
+        return feats, aux
 
     def denoise(self, noisy: torch.Tensor, timestep: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         return self.unet(noisy, timestep, cond)

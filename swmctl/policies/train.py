@@ -113,6 +113,31 @@ def make_batch(data: PolicyData, idx: np.ndarray, norm: PolicyNormalization, use
     return x, states, actions
 
 
+def aux_batch(data: PolicyData, idx: np.ndarray, aux_norm: MinMaxNormalizer, device: torch.device) -> torch.Tensor:
+    """Normalised auxiliary targets (B, aux_dim) of the windows ``idx``: the privileged state at
+    each window's latest observation, the frame the policy acts from."""
+    assert data.aux is not None
+    return aux_norm.normalize(torch.from_numpy(data.aux[data.windows.obs[idx, -1]]).to(device))
+
+
+@torch.no_grad()
+def held_out_aux_error(policy: DiffusionPolicy, data: PolicyData, aux_norm: MinMaxNormalizer,
+                       batch_size: int = 64) -> float:
+    """Mean absolute error of the auxiliary prediction on the held-out windows, in the state's own
+    units (metres for LangTable block_xy): how well the encoder has learned where things are."""
+    policy.network.eval()
+    idx = val_indices(len(data.windows))
+    errs = []
+    for i in range(0, len(idx), batch_size):
+        chunk = idx[i:i + batch_size]
+        frames, states, _ = make_batch(data, chunk, policy.normalization, policy.config.state_dim > 0, policy.device)
+        _, pred = policy.network.encode_with_aux(frames, states)
+        assert pred is not None and data.aux is not None
+        truth = torch.from_numpy(data.aux[data.windows.obs[chunk, -1]]).to(pred.device)
+        errs.append((aux_norm.unnormalize(pred.double()) - truth.double()).abs().mean(1))
+    return float(torch.cat(errs).mean())
+
+
 def val_indices(n: int) -> np.ndarray:
     if n <= VAL_MAX_WINDOWS:
         return np.arange(n)
@@ -174,6 +199,8 @@ class _ProgressBar:
         info = f"step {r['step']} loss {r['loss']:.4f} {r['samples_per_s']:.0f} samples/s"
         if r.get("best_val_loss") is not None:
             info += f" | val {r['val_loss']:.4f} (best {r['best_val_loss']:.4f})"
+        if r.get("aux_loss") is not None:
+            info += f" aux {r['aux_loss']:.4f}"
         frac = min(1.0, max(r["elapsed_s"] / self.budget_s, r["step"] / self.max_steps))
         self.progress.update(self.task, completed=frac * self.budget_s, info=info)
 
@@ -200,6 +227,10 @@ def _plan_run(dirs: Sequence[str], task: str, cfg: PolicyTrainConfig, resume_fro
         if saved.config.task != task or saved.config.world != world:
             raise SwmctlError(f"{resume_from.parent} is a run for {saved.config.task!r} ({saved.config.world}), "
                               f"not {task!r} ({world})")
+        if tuple(saved.config.aux_state_keys) != tuple(cfg.aux_state_keys):
+            raise SwmctlError(f"{resume_from.parent} was trained with aux_state_keys "
+                              f"{list(saved.config.aux_state_keys)}, not {list(cfg.aux_state_keys)}; "
+                              "resume with the same keys or choose another --out")
         try:
             split = json.loads((resume_from / SPLIT).read_text())
             # resolved: the same folder named through a symlink or another working directory
@@ -217,7 +248,8 @@ def _plan_run(dirs: Sequence[str], task: str, cfg: PolicyTrainConfig, resume_fro
                                    "world": world, "task": task, "source_image_size": spec.source_image_size,
                                    "action_dim": spec.action_dim, "action_low": spec.action_low,
                                    "action_high": spec.action_high,
-                                   "state_keys": spec.state_keys if cfg.use_state else ()})
+                                   "state_keys": spec.state_keys if cfg.use_state else (),
+                                   "aux_state_keys": tuple(cfg.aux_state_keys)})
     pcfg.check()  # bad network options fail before the data is read
     return _RunPlan(pcfg, train_keys, val_keys, None)
 
@@ -235,7 +267,8 @@ def _fit_to_data(plan: _RunPlan, train: PolicyData, val: PolicyData) -> tuple[Po
     if plan.saved is not None:
         return pcfg, plan.saved.normalization
     state_dim = int(train.states.shape[1])
-    pcfg = PolicyConfig.from_dict({**pcfg.to_dict(), "state_dim": state_dim})
+    aux_dim = int(train.aux.shape[1]) if train.aux is not None else 0
+    pcfg = PolicyConfig.from_dict({**pcfg.to_dict(), "state_dim": state_dim, "aux_dim": aux_dim})
     norm = PolicyNormalization(MinMaxNormalizer.fit(train.actions),
                                MinMaxNormalizer.fit(train.states) if state_dim else None)
     return pcfg, norm
@@ -288,9 +321,11 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
     status = Console(stderr=True).status(f"loading {len(train_keys) + len(val_keys)} episodes of {task}") \
         if progress else nullcontext()
     with status:
-        train_data = load_policy_data(train_keys, pcfg.image_size, pcfg.state_keys, pcfg.obs_steps, pcfg.horizon)
-        val_data = load_policy_data(val_keys, pcfg.image_size, pcfg.state_keys, pcfg.obs_steps, pcfg.horizon)
+        train_data, val_data = (load_policy_data(keys, pcfg.image_size, pcfg.state_keys, pcfg.obs_steps, pcfg.horizon,
+                                                 aux_keys=pcfg.aux_state_keys) for keys in (train_keys, val_keys))
     pcfg, norm = _fit_to_data(plan, train_data, val_data)
+    # refitted on a resume from the same training episodes, so it is the same scale
+    aux_norm = MinMaxNormalizer.fit(train_data.aux) if train_data.aux is not None else None
     world = pcfg.world
 
     torch.manual_seed(cfg.seed)  # weight initialisation
@@ -335,6 +370,8 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
         """Held-out loss of the EMA weights; best/ when it improved, last/ always; a log line."""
         nonlocal val, best, losses, saved_step
         val = held_out_loss(DiffusionPolicy(ema.model, norm), val_data, cfg)
+        if aux_norm is not None:
+            record["val_aux_error"] = held_out_aux_error(DiffusionPolicy(ema.model, norm), val_data, aux_norm)
         improved = val < best
         best = min(best, val)
         checkpoint(val, improved, elapsed, seen)
@@ -362,9 +399,12 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
             idx = torch.randint(0, len(train_data.windows), (cfg.batch_size,), generator=gen).numpy()
             frames, states, actions = make_batch(train_data, idx, norm, pcfg.state_dim > 0, device,
                                                  cfg.random_shift, gen)
-            loss = policy.loss(frames, states, actions, gen, noise_samples=cfg.noise_samples)
+            aux_target = aux_batch(train_data, idx, aux_norm, device) if aux_norm is not None else None
+            loss, aux_loss = policy.loss_terms(frames, states, actions, gen, noise_samples=cfg.noise_samples,
+                                               aux_target=aux_target)
+            total = loss if aux_loss is None else loss + cfg.aux_weight * aux_loss
             opt.zero_grad(set_to_none=True)
-            loss.backward()
+            total.backward()
             if cfg.grad_clip:
                 torch.nn.utils.clip_grad_norm_(network.parameters(), cfg.grad_clip)
             opt.step()
@@ -376,6 +416,8 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
             elapsed = elapsed0 + time.perf_counter() - t_start
             record = {"step": step, "loss": losses[-1], "lr": lr, "samples_per_s": (seen - seen0) / train_time,
                       "epoch": seen / len(train_data.windows), "elapsed_s": elapsed}
+            if aux_loss is not None:
+                record["aux_loss"] = aux_loss.item()
             if step % cfg.eval_every == 0 or step >= cfg.max_steps or elapsed >= budget:
                 evaluate(elapsed)
             if on_log is not None:
@@ -386,6 +428,7 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
     return {"out": str(out), "task": task, "world": world, "step": step,
             "elapsed_s": elapsed0 + time.perf_counter() - t_start, "samples_per_s": record.get("samples_per_s", 0.0),
             "train_loss": record.get("loss"), "val_loss": None if math.isnan(val) else val,
-            "best_val_loss": None if math.isinf(best) else best, "episodes": len(train_keys),
+            "best_val_loss": None if math.isinf(best) else best, "val_aux_error": record.get("val_aux_error"),
+            "episodes": len(train_keys),
             "val_episodes": len(val_keys), "windows": len(train_data.windows), "parameters": n_params,
             "interrupted": interrupted, "best": str(out / "best"), "last": str(out / "last"), "device": str(device)}

@@ -132,6 +132,7 @@ class PolicyData:
     windows: WindowIndex
     keys: list[EpisodeKey]
     source_size: tuple[int, int]  # the camera frame size the episodes were recorded at
+    aux: np.ndarray | None = None  # (F, D) float32 privileged auxiliary targets per frame, or None
 
     @property
     def num_steps(self) -> int:
@@ -140,9 +141,11 @@ class PolicyData:
 
 def load_policy_data(keys: Sequence[EpisodeKey], image_size: tuple[int, int], state_keys: Sequence[str],
                      obs_steps: int, horizon: int,
-                     on_episode: Callable[[int], Any] | None = None) -> PolicyData:
-    """Read the episodes into memory, downsampling each frame once."""
-    frames, states, actions, lengths = [], [], [], []
+                     on_episode: Callable[[int], Any] | None = None,
+                     aux_keys: Sequence[str] = ()) -> PolicyData:
+    """Read the episodes into memory, downsampling each frame once; ``aux_keys`` names the
+    per-step states kept as auxiliary training targets (``PolicyData.aux``)."""
+    frames, states, actions, lengths, aux = [], [], [], [], []
     sizes: set[tuple[int, int]] = set()
     stores: dict[str, TrajectoryStore] = {}
     try:
@@ -154,6 +157,8 @@ def load_policy_data(keys: Sequence[EpisodeKey], image_size: tuple[int, int], st
             sizes.add(tuple(ep.rgb.shape[1:3]))
             frames.append(downsample(ep.rgb, tuple(image_size), what="policy"))
             states.append(state_vectors(ep.states, state_keys))
+            if aux_keys:
+                aux.append(state_vectors(ep.states, aux_keys))
             actions.append(np.asarray(ep.actions, np.float32))
             lengths.append(ep.num_steps)
             if on_episode is not None:
@@ -167,7 +172,8 @@ def load_policy_data(keys: Sequence[EpisodeKey], image_size: tuple[int, int], st
     if len(sizes) != 1:
         raise SwmctlError(f"episodes were recorded at different frame sizes: {sorted(sizes)}")
     return PolicyData(np.concatenate(frames), np.concatenate(states), np.concatenate(actions),
-                      build_windows(lengths, obs_steps, horizon), list(keys), sizes.pop())
+                      build_windows(lengths, obs_steps, horizon), list(keys), sizes.pop(),
+                      np.concatenate(aux) if aux_keys else None)
 
 
 def resumed_split(split_file: Path, keys: Sequence[EpisodeKey]) -> tuple[list[EpisodeKey], list[EpisodeKey]]:
