@@ -6,8 +6,8 @@
 #
 # Two lanes run side by side, one CPU thread each (LangTable; OGBench). Every step is
 # resumable: re-running the script skips finished collections and resumes trainings.
-# On 2 CPU cores about 3 hours in all (the LangTable lane is the long one: ~60 min collection,
-# 60 min world model, 30 min policy; the stage times measured 2026-12-15 are in README "Shipped models").
+# On 2 CPU cores about 3.5 hours in all (the LangTable lane is the long one: ~70 min collection,
+# 60 min world model, 45 min policy; the stage times measured 2026-12-15 are in README "Shipped models").
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
 W=$(realpath -m "${1:-build/defaults}")
@@ -38,11 +38,11 @@ langtable_lane() {
   swmctl collect --env langtable --policy play --ood --seeds 250-299 --branches 8 --branch-every 8 --out lt_ood_br_play
   [ -f lt_saqa_ood/meta.json ] || swmctl make-saqa lt_ood_br_play --out lt_saqa_ood --test-seeds 250-299 --no-progress
   swmctl train --eval-only --model lt_swm --saqa lt_saqa_ood --json > lt_swm_eval_ood.json
-  # the base policy of push_red_moon_to_blue_cube: 300 expert demonstrations
-  swmctl collect --env langtable --policy expert --task push_red_moon_to_blue_cube --seeds 0-299 \
+  # the base policy of push_red_moon_to_blue_cube: 1,800 expert demonstrations (300 overfit, docs/base-policy.md)
+  swmctl collect --env langtable --policy expert --task push_red_moon_to_blue_cube --seeds 0-1799 \
       --out lt_expert_push_red_moon_to_blue_cube
   swmctl train --kind policy --data lt_expert_push_red_moon_to_blue_cube --task push_red_moon_to_blue_cube \
-      --out lt_policy_push_red_moon_to_blue_cube --config "$CFG/policy.yaml"
+      --out lt_policy_push_red_moon_to_blue_cube --config "$CFG/policy_langtable.yaml"
 }
 
 ogbench_lane() {
@@ -93,7 +93,7 @@ $SHIP og_swm/best swm_ogbench --eval-only og_swm_eval.json --eval eval_og_reach_
     --note "data: 100 expert stack_blue_yellow + 100 mix episodes with branches, seeds 0-99; held out: 90-99" \
     --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread"
 $SHIP lt_policy_push_red_moon_to_blue_cube/best policy_push_red_moon_to_blue_cube --eval eval_lt_policy \
-    --note "data: 300 expert demonstrations (seeds 0-299); training: scripts/defaults/policy.yaml, 30 minutes"
+    --note "data: 1,800 expert demonstrations (seeds 0-1799); training: scripts/defaults/policy_langtable.yaml, 45 minutes"
 $SHIP og_policy_stack_blue_yellow/best policy_stack_blue_yellow --eval eval_og_policy \
     --note "data: 100 expert demonstrations (seeds 0-99); training: scripts/defaults/policy.yaml, 30 minutes"
 du -sh "$HERE/../swmctl/pretrained"

@@ -37,6 +37,8 @@ def success_line(folder: Path) -> str:
     info = json.loads((folder / "eval_info.json").read_text())
     c, a = info["config"], info["aggregated"]
     agent = (c["planner"] or "policy alone") + (" + base policy" if c["planner"] and c["policy"] else "")
+    if c["planner"] and c["policy"] and int(c.get("proposals") or 1) > 1:
+        agent += f" (best of {c['proposals']} proposals)"
     if c["planner"]:  # evaluations from before the objective existed planned on probabilities
         agent += f" (value {objective_label(c)})"
     lo, hi = a["ci95"]
