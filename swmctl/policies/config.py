@@ -66,9 +66,8 @@ class PolicyConfig:
     state_keys: tuple[str, ...] = ()
     state_dim: int = 0  # 0: image only
     # Privileged per-step states the encoder learns to predict from the image during training
-    # only (an auxiliary loss; the policy never reads them when it acts). LangTable's block_xy
-    # teaches the encoder where each named block is, which 300 demonstrations of the denoising
-    # loss alone did not (docs/base-policy.md).
+    # only (an auxiliary loss; the policy never reads them when it acts), e.g. LangTable's
+    # block_xy: where each block is (docs/base-policy.md: with 1,800 demonstrations).
     aux_state_keys: tuple[str, ...] = ()
     aux_dim: int = 0
     obs_steps: int = 2
