@@ -255,8 +255,11 @@ def eval_cmd(
                                                 "subgoal of a multi-step task to switch policies with the subgoal. "
                                                 "Default when neither --model nor --policy is given: the task's "
                                                 "shipped base policy, if one is shipped."),
-    planner: str = typer.Option("mppi", help="mppi | gradient | avd (MPPI on AVD-predicted frames, --avd) | "
-                                "idql (--policy IDQL_RUN acts alone) | none (the base policy alone)."),
+    planner: str = typer.Option("auto", help="auto | mppi | gradient | avd (MPPI on AVD-predicted frames, --avd) | "
+                                "idql (--policy IDQL_RUN acts alone) | none (the base policy alone). auto: "
+                                "gradient ascent from the best of --proposals (8) base-policy samples when one "
+                                "base policy proposes (the best measured, docs/base-policy.md; the paper's "
+                                "setting: --planner gradient --proposals 1), else MPPI."),
     avd: Optional[Path] = typer.Option(None, help="--planner avd: the video-diffusion run ('swmctl train --kind avd')."),
     seeds: str = typer.Option("6000-6049", help="Evaluation seeds, e.g. 6000-6049."),
     ood: bool = typer.Option(False, "--ood", help="Out-of-distribution variant (LangTable: the OOD block set; "
@@ -269,7 +272,8 @@ def eval_cmd(
     execute: int = typer.Option(4, help="Actions executed from each plan before replanning."),
     horizon: int = typer.Option(16, help="Actions planned."),
     subchunk: int = typer.Option(8, help="Value prefix length."),
-    proposals: int = typer.Option(1, help="Base-policy samples per plan (MPPI candidates / gradient starts)."),
+    proposals: Optional[int] = typer.Option(None, help="Base-policy samples per plan (MPPI candidates / gradient "
+                                            "starts). Default: 8 for gradient with one base policy, else 1."),
     objective: Optional[str] = typer.Option(None, help="Planning value for every subgoal: logprob (sum of weight x log "
                                             "p(desired): it still ranks candidates when none makes an answer likely "
                                             "yet) | prob (the paper's sum of weight x p). Default: each subgoal's "

@@ -100,12 +100,15 @@ def test_ask_plan_and_eval_run_without_model_or_policy(fake_root, tmp_path):
     assert r.returncode == 0, r.stderr
     assert np.load(tmp_path / "p.npy").shape == (16, 2)
     r = swmctl("eval", "--task", "push_red_moon_to_blue_cube", "--seeds", "6000", "--max-steps", "4",
-               "--set", "iterations=1", "--set", "samples=4", "--set", "elites=2", "--videos", "0",
+               "--set", "iterations=1", "--videos", "0",
                "--no-progress", "--no-report", "--out", tmp_path / "ev", "--json", env=env)
     assert r.returncode == 0, r.stderr
     info = json.loads((tmp_path / "ev" / "eval_info.json").read_text())["config"]
     assert info["policy"].endswith("policy_push_red_moon_to_blue_cube") and info["model"].endswith("swm_langtable")
     assert "using the shipped base policy" in r.stderr and "using the shipped langtable world model" in r.stderr
+    # with a base policy proposing, the default planner is gradient ascent from the best of 8 samples
+    assert info["planner"] == "gradient" and info["proposals"] == 8
+    assert "planner: gradient from the best of 8 base-policy samples" in r.stderr
 
 
 def test_collect_has_a_default_out_and_policy(tmp_path):
@@ -131,3 +134,15 @@ def test_the_shipped_models_fit_and_load():
 
     for folder in sorted(PACKAGE_ROOT.glob("policy_*")):
         assert DiffusionPolicy.load(folder).config.task == folder.name[len("policy_"):]
+
+
+def test_default_planning_is_best_of_8_gradient_with_one_policy_else_mppi():
+    from swmctl.planning.commands import default_planning
+
+    assert default_planning("auto", None, 1) == ("gradient", 8)
+    assert default_planning("auto", None, 0) == ("mppi", 1)
+    assert default_planning("auto", None, 2) == ("mppi", 1)  # one policy per subgoal
+    assert default_planning("gradient", None, 1) == ("gradient", 8)
+    assert default_planning("gradient", 1, 1) == ("gradient", 1)  # the paper's setting, one flag away
+    assert default_planning("mppi", None, 1) == ("mppi", 1)
+    assert default_planning(None, None, 1) == (None, 1)  # the base policy alone

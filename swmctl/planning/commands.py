@@ -110,9 +110,27 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
         console.print(f"  p(desired) after all {horizon} actions = {p:.3f}  {q}", highlight=False)
 
 
+AUTO_PLANNER = "auto"
+# Best-of-8 base-policy samples refined by gradient ascent: the best measured planner over a base
+# policy (docs/base-policy.md: 30% against MPPI's 16% and the base's 28% on push_red_moon_to_blue_cube;
+# 10% against 6% over the weaker base before it). The paper's setting is the same with 1 proposal.
+DEFAULT_POLICY_PROPOSALS = 8
+
+
+def default_planning(planner: str | None, proposals: int | None, n_policies: int) -> tuple[str | None, int]:
+    """What ``--planner auto`` and an omitted ``--proposals`` mean: with one base policy
+    proposing, gradient ascent from the best of 8 of its samples; otherwise (no policy, or one
+    per subgoal) MPPI, and one proposal."""
+    if planner == AUTO_PLANNER:
+        planner = "gradient" if n_policies == 1 else "mppi"
+    if proposals is None:
+        proposals = DEFAULT_POLICY_PROPOSALS if planner == "gradient" and n_policies == 1 else 1
+    return planner, proposals
+
+
 def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path] | None, planner: str | None, seeds: str,
              ood: bool, out: Path | None, workers: int, videos: int, settings: Sequence[str] | None,
-             execute: int, horizon: int, subchunk: int, proposals: int, max_steps: int | None,
+             execute: int, horizon: int, subchunk: int, proposals: int | None, max_steps: int | None,
              progress: bool, json_out: bool, report: bool = True, avd: Path | None = None,
              objective: str | None = None) -> dict[str, Any]:
     from swmctl.evaluation.runner import EvalConfig, evaluate
@@ -123,19 +141,25 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
         raise SwmctlError("swmctl eval needs --task TASK")
     # --policy once: one base policy; once per subgoal of a multi-step task: switched with the subgoal
     policies = [] if policy is None else [policy] if isinstance(policy, (str, Path)) else list(policy)
-    if len(policies) > 1 and (proposals != 1 or planner == "idql"):
+    if len(policies) > 1 and (proposals not in (None, 1) or planner == "idql"):
         raise SwmctlError("one --policy per subgoal goes with --proposals 1 and a planner other than idql")
     check_chunk_options(horizon, subchunk, execute)
     from swmctl.planning.spec import check_objective
 
     check_objective(objective)
-    validate.count("--proposals", proposals)
+    validate.optional(validate.count, "--proposals", proposals)
     validate.optional(validate.count, "--max-steps", max_steps)
     if planner in (None, "none") and settings:
         raise SwmctlError("--set applies to a planner, not to --planner none")
     seed_list = parse_seed_spec(seeds)
     # the first policy stands for all of them here: the world model comes from its world
     model, first = eval_defaults(task, model, policies[0] if policies else None, planner)
+    auto = planner == AUTO_PLANNER
+    planner, proposals = default_planning(planner, proposals, len(policies) or int(first is not None))
+    if auto:
+        Console(stderr=True).print(f"planner: {planner}" + (f" from the best of {proposals} base-policy samples"
+                                                            if proposals > 1 else "")
+                                   + " (the default; --planner / --proposals choose)", highlight=False)
     if proposals != 1 and first is None:
         raise SwmctlError("--proposals applies with --policy RUN_DIR (base-policy samples) only")
     ckpt = resolve_checkpoint(model) if model is not None else None
@@ -215,8 +239,8 @@ def eval_defaults(task: str, model: Path | None, policy: Path | None,
     """The world model and base policy ``swmctl eval`` uses when --model / --policy are omitted.
 
     With neither given, the task's shipped base policy (if one is shipped) proposes and the
-    world's shipped world model plans (MPPI by default) or, with --planner none, the policy
-    acts alone. A world model the planner needs comes from the policy's world, else the task's.
+    world's shipped world model plans (see :func:`default_planning`) or, with --planner none,
+    the policy acts alone. A world model the planner needs comes from the policy's world, else the task's.
     """
     from swmctl.pretrained import policy_path
 
