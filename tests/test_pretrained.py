@@ -108,7 +108,7 @@ def test_ask_plan_and_eval_run_without_model_or_policy(fake_root, tmp_path):
     assert "using the shipped base policy" in r.stderr and "using the shipped langtable world model" in r.stderr
     # with a base policy proposing, the default planner is gradient ascent from the best of 8 samples
     assert info["planner"] == "gradient" and info["proposals"] == 8
-    assert "planner: gradient from the best of 8 base-policy samples" in r.stderr
+    assert "planner: gradient from the best of 8 base-policy samples (the default" in r.stderr
 
 
 def test_collect_has_a_default_out_and_policy(tmp_path):

@@ -156,10 +156,10 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
     model, first = eval_defaults(task, model, policies[0] if policies else None, planner)
     auto = planner == AUTO_PLANNER
     planner, proposals = default_planning(planner, proposals, len(policies) or int(first is not None))
-    if auto:
-        Console(stderr=True).print(f"planner: {planner}" + (f" from the best of {proposals} base-policy samples"
-                                                            if proposals > 1 else "")
-                                   + " (the default; --planner / --proposals choose)", highlight=False)
+    # said once the inputs have checked out, so that an input error stays a single line
+    chosen_note = (f"planner: {planner}" + (f" from the best of {proposals} base-policy samples" if proposals > 1
+                                            else "") + " (the default with a base policy; --planner / --proposals "
+                   "choose)") if auto and (policies or first is not None) else None
     if proposals != 1 and first is None:
         raise SwmctlError("--proposals applies with --policy RUN_DIR (base-policy samples) only")
     ckpt = resolve_checkpoint(model) if model is not None else None
@@ -205,6 +205,8 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
     succ = {"n": 0, "k": 0}
     t0 = time.perf_counter()
     with FolderLock(out), bar:  # the lock first: a refusal prints one line, no progress bar
+        if chosen_note:
+            bar.console.print(chosen_note, highlight=False)
         tid = bar.add_task("eval", total=len(seed_list), info="")
 
         def on_episode(rec: dict[str, Any], done: int, total: int) -> None:
