@@ -258,7 +258,7 @@ def eval_cmd(
     planner: str = typer.Option("auto", help="auto | mppi | gradient | avd (MPPI on AVD-predicted frames, --avd) | "
                                 "idql (--policy IDQL_RUN acts alone) | none (the base policy alone). auto: "
                                 "gradient ascent from the best of --proposals (8) base-policy samples when one "
-                                "base policy proposes (the best measured, docs/base-policy.md; the paper's "
+                                "base policy proposes (the better of the planners measured, docs/base-policy.md; the paper's "
                                 "setting: --planner gradient --proposals 1), else MPPI."),
     avd: Optional[Path] = typer.Option(None, help="--planner avd: the video-diffusion run ('swmctl train --kind avd')."),
     seeds: str = typer.Option("6000-6049", help="Evaluation seeds, e.g. 6000-6049."),

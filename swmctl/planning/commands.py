@@ -111,9 +111,10 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
 
 
 AUTO_PLANNER = "auto"
-# Best-of-8 base-policy samples refined by gradient ascent: the best measured planner over a base
-# policy (docs/base-policy.md: 30% against MPPI's 16% and the base's 28% on push_red_moon_to_blue_cube;
-# 10% against 6% over the weaker base before it). The paper's setting is the same with 1 proposal.
+# Best-of-8 base-policy samples refined by gradient ascent: the better of the two planners measured
+# over a base policy (docs/base-policy.md: 30% against MPPI's 16% and the base's 28% on
+# push_red_moon_to_blue_cube; 10% against 6% over the weaker base before it). It does not beat the
+# base alone reliably yet. The paper's setting is the same with 1 proposal.
 DEFAULT_POLICY_PROPOSALS = 8
 
 
@@ -155,11 +156,12 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
     # the first policy stands for all of them here: the world model comes from its world
     model, first = eval_defaults(task, model, policies[0] if policies else None, planner)
     auto = planner == AUTO_PLANNER
-    planner, proposals = default_planning(planner, proposals, len(policies) or int(first is not None))
-    # said once the inputs have checked out, so that an input error stays a single line
-    chosen_note = (f"planner: {planner}" + (f" from the best of {proposals} base-policy samples" if proposals > 1
-                                            else "") + " (the default with a base policy; --planner / --proposals "
-                   "choose)") if auto and (policies or first is not None) else None
+    n_policies = len(policies) or int(first is not None)
+    planner, proposals = default_planning(planner, proposals, n_policies)
+    chosen_note = None  # said once the inputs have checked out, so that an input error stays a single line
+    if auto and n_policies:
+        best_of = f" from the best of {proposals} base-policy samples" if proposals > 1 else ""
+        chosen_note = f"planner: {planner}{best_of} (the default with a base policy; --planner / --proposals choose)"
     if proposals != 1 and first is None:
         raise SwmctlError("--proposals applies with --policy RUN_DIR (base-policy samples) only")
     ckpt = resolve_checkpoint(model) if model is not None else None

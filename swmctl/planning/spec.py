@@ -30,6 +30,8 @@ _SUBGOAL_KEYS = {"name", "done_threshold", "questions", "objective"}
 # What the planners maximise (swmctl.planning.value): the sum of W log p(desired) or of W p.
 OBJECTIVES = ("logprob", "prob")
 DEFAULT_OBJECTIVE = "logprob"
+_QUESTION_KEYS = {"family", "text", "slots", "template", "answer", "weight", "done", "each"}
+_PLACEHOLDER = re.compile(r"\{(\w+)\}")
 
 
 def check_objective(objective: str | None) -> str | None:
@@ -37,8 +39,6 @@ def check_objective(objective: str | None) -> str | None:
     if objective is not None and objective not in OBJECTIVES:
         raise SwmctlError(f"unknown objective {objective!r}: choose {' or '.join(OBJECTIVES)}")
     return objective
-_QUESTION_KEYS = {"family", "text", "slots", "template", "answer", "weight", "done", "each"}
-_PLACEHOLDER = re.compile(r"\{(\w+)\}")
 
 
 @dataclass(frozen=True)

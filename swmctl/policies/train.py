@@ -369,9 +369,10 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
     def evaluate(elapsed: float) -> None:
         """Held-out loss of the EMA weights; best/ when it improved, last/ always; a log line."""
         nonlocal val, best, losses, saved_step
-        val = held_out_loss(DiffusionPolicy(ema.model, norm), val_data, cfg)
+        ema_policy = DiffusionPolicy(ema.model, norm)
+        val = held_out_loss(ema_policy, val_data, cfg)
         if aux_norm is not None:
-            record["val_aux_error"] = held_out_aux_error(DiffusionPolicy(ema.model, norm), val_data, aux_norm)
+            record["val_aux_error"] = held_out_aux_error(ema_policy, val_data, aux_norm)
         improved = val < best
         best = min(best, val)
         checkpoint(val, improved, elapsed, seen)
