@@ -291,15 +291,21 @@ class Tally:
 
 def ranking_summary(values: list[np.ndarray], gains: list[np.ndarray]) -> dict[str, Any]:
     """corr(V, true gain) averaged over the replans where both vary, how often V's pick beats the
-    average candidate, and the mean true gain of V's pick and of the average candidate."""
+    average candidate, and the mean true gain of V's pick, of the average candidate and of the
+    truly best one (the headroom of choosing among these candidates: a perfect ranker's gain),
+    with the mean within-replan spread (std) of the true gain (how different the candidates are)."""
     corr = [float(np.corrcoef(v, g)[0, 1]) for v, g in zip(values, gains) if g.std() > 1e-6 and v.std() > 0]
     picked = [float(g[v.argmax()]) for v, g in zip(values, gains)]
     average = [float(g.mean()) for g in gains]
     beats = [p > a + 1e-9 for p, a in zip(picked, average)]
-    return {"corr_value_true_gain": float(np.mean(corr)) if corr else None,
-            "value_pick_beats_average": float(np.mean(beats)) if beats else None,
-            "true_gain_of_value_pick_m": float(np.mean(picked)) if picked else None,
-            "true_gain_of_average_m": float(np.mean(average)) if average else None}
+
+    def mean(xs: list[float]) -> float | None:
+        return float(np.mean(xs)) if xs else None
+
+    return {"corr_value_true_gain": mean(corr), "value_pick_beats_average": mean(beats),
+            "true_gain_of_value_pick_m": mean(picked), "true_gain_of_average_m": mean(average),
+            "true_gain_of_best_m": mean([float(g.max()) for g in gains]),
+            "true_gain_spread_m": mean([float(g.std()) for g in gains])}
 
 
 def answer_summary(label: str, p: list[float], y: list[bool]) -> dict[str, float | None]:

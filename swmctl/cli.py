@@ -60,6 +60,7 @@ def collect(
     branch_horizon: int = typer.Option(16, help="Actions per branch chunk (with --branches)."),
     policy_run: Optional[Path] = typer.Option(None, help="--policy diffusion: the base-policy run folder "
                                               "('swmctl train --kind policy'); its samples also become branches."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Collect trajectories (frames, actions, privileged states) into HDF5 shards.
 
@@ -87,7 +88,7 @@ def collect(
     check_collect_request(cfg, out)  # fail on bad input before the progress bar starts
     if not out_given:
         console.print(f"collecting {policy} episodes into {out} (the default --out)", highlight=False)
-    with FolderLock(out), collect_progress(len(seed_list)) as on_episode:
+    with FolderLock(out), collect_progress(len(seed_list), progress) as on_episode:
         report = run_collect(cfg, seed_list, out, workers=workers, episodes_per_shard=episodes_per_shard,
                              on_episode=on_episode)
     out_console = Console()
@@ -157,10 +158,14 @@ def train(
     seed: Optional[int] = typer.Option(None, help="Random seed (default 0)."),
     base_model: Optional[Path] = typer.Option(None, help="Local Hugging Face checkpoint (e.g. PaliGemma) to fine-tune."),
     lora: bool = typer.Option(False, "--lora", help="Fine-tune with LoRA adapters (peft)."),
+    init_from: Optional[Path] = typer.Option(None, help="Fine-tune a trained world model (a run folder or checkpoint, "
+                                             "e.g. swmctl/pretrained/swm_langtable) on --saqa: its weights and "
+                                             "tokenizer, a fresh optimiser and learning-rate schedule."),
     eval_only: bool = typer.Option(False, "--eval-only", help="Only evaluate --model on --saqa: accuracy per "
                                    "family and horizon bucket, in and out of distribution, calibration (ECE)."),
     model: Optional[Path] = typer.Option(None, help="Trained run folder (with --eval-only)."),
     json_out: bool = typer.Option(False, "--json", help="With --eval-only: print JSON."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar (policy, IDQL)."),
 ) -> None:
     """Train the Semantic World Model (default) or a base diffusion policy (--kind policy --data DIR --task TASK).
 
@@ -173,7 +178,7 @@ def train(
     if kind == "idql":
         from swmctl.policies.commands import run_train_idql
 
-        run_train_idql(data, task, out, config, max_minutes, max_steps, seed)
+        run_train_idql(data, task, out, config, max_minutes, max_steps, seed, progress=progress)
         return
     if kind == "avd":
         from swmctl.avd.commands import run_train_avd
@@ -183,12 +188,12 @@ def train(
     if kind == "policy":
         from swmctl.policies.commands import run_train_policy
 
-        run_train_policy(data, task, out, config, max_minutes, max_steps, seed, progress=True, resume=True)
+        run_train_policy(data, task, out, config, max_minutes, max_steps, seed, progress=progress, resume=True)
         return
     if eval_only:
         commands.run_eval_only(model, saqa, json_out)
         return
-    commands.run_train(saqa, out, config, base_model, lora, max_minutes, max_steps, seed)
+    commands.run_train(saqa, out, config, base_model, lora, max_minutes, max_steps, seed, init_from)
 
 
 @app.command()

@@ -37,6 +37,11 @@ def test_collect_prints_a_summary(tmp_path):
                "--out", str(tmp_path / "c"))
     assert r.returncode == 0, r.stderr
     assert "collected 2 episodes" in r.stdout and "steps/s" in r.stdout and "success 2/2" in r.stdout
+    assert "collect" in r.stderr  # the progress bar (stderr)
+    r = swmctl("collect", "--seeds", "0-2", "--policy", "expert", "--task", "reach_blue_cube",
+               "--out", str(tmp_path / "c"), "--no-progress")  # resumes: one new episode, no bar
+    assert r.returncode == 0, r.stderr
+    assert "collected 1 episodes (2 already there)" in r.stdout and r.stderr.strip() == ""
 
 
 def test_unknown_option_is_a_usage_error_not_a_traceback():

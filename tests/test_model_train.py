@@ -113,3 +113,38 @@ def test_path_head_learns_the_per_step_positions_and_needs_its_flag(saqa, tmp_pa
     assert out["object_path"].shape == b.target_path.shape
     with pytest.raises(SwmctlError, match="path_head"):
         train(saqa, tmp_path / "run2", TrainConfig(**{**cfg.__dict__, "model": TINY}))
+
+
+def test_init_from_fine_tunes_a_trained_model_from_its_weights(saqa, tmp_path):
+    import torch
+
+    from swmctl.model.actions import ActionStats
+
+    cfg = TrainConfig(max_steps=6, eval_every=6, eval_rows=64, images_per_batch=2, questions_per_image=8, model=TINY)
+    train(saqa, tmp_path / "a", cfg)
+    start = SemanticWorldModel.load(tmp_path / "a" / "best")
+    fine = TrainConfig(**{**cfg.__dict__, "model": {}, "max_steps": 1, "lr": 1e-12, "warmup_steps": 1,
+                          "init_from": str(tmp_path / "a")})
+    train(saqa, tmp_path / "b", fine)
+    tuned = SemanticWorldModel.load(tmp_path / "b" / "last")
+    # one step at a vanishing learning rate: the weights are the start's, not a fresh initialisation
+    a, b = start.network.state_dict(), tuned.network.state_dict()
+    assert a.keys() == b.keys() and all(torch.allclose(a[k].float(), b[k].float(), atol=1e-6) for k in a)
+    assert tuned.tokenizer.get_vocab() == start.tokenizer.get_vocab()
+    assert f"fine-tuned from: {tmp_path / 'a'}" in (tmp_path / "b" / "last" / "README.md").read_text()
+    # a model of another world, or one whose vocabulary misses the data's words, is a one-line error
+    other = SemanticWorldModel.build(["Is the blue cube on top of the red cube?"],
+                                     ActionStats.from_bounds(-1, 1, dim=5), "ogbench", (224, 224),
+                                     image_size=(56, 56), max_actions=8, **TINY)
+    other.save(tmp_path / "og")
+    with pytest.raises(SwmctlError, match="is a ogbench model"):
+        train(saqa, tmp_path / "c", TrainConfig(**{**fine.__dict__, "init_from": str(tmp_path / "og")}))
+    narrow = SemanticWorldModel.build(["Is the red moon touching the blue cube?"], start.action_stats, "langtable",
+                                      start.source_image_size, image_size=(56, 56), max_actions=8, **TINY)
+    narrow.save(tmp_path / "narrow")  # its vocabulary: one question and the world's object words
+    with pytest.raises(SwmctlError, match="vocabulary lacks a word"):
+        train(saqa, tmp_path / "e", TrainConfig(**{**fine.__dict__, "init_from": str(tmp_path / "narrow")}))
+    with pytest.raises(SwmctlError, match="drop the model: options"):
+        TrainConfig(**{**fine.__dict__, "model": TINY}).check()
+    with pytest.raises(SwmctlError, match="no such model folder"):
+        train(saqa, tmp_path / "d", TrainConfig(**{**fine.__dict__, "init_from": str(tmp_path / "missing")}))

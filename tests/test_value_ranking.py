@@ -98,3 +98,17 @@ def test_ogbench_ranking_report_and_distinct_candidates() -> None:
     # One question at this replan ("grasped"), answered for 3 candidates x 2 prefixes.
     assert 0.0 <= report["cube_grasped_accuracy"] <= 1.0 and "cube_on_cube_accuracy" not in report
     assert len(tally.answers["cube_grasped"][0]) == 6
+
+
+def test_ranking_summary_on_known_numbers() -> None:
+    # Replan 1: V orders the candidates exactly like their gains; replan 2: exactly backwards.
+    values = [np.array([0.0, 1.0, 2.0]), np.array([2.0, 1.0, 0.0])]
+    gains = [np.array([0.01, 0.02, 0.03]), np.array([0.0, 0.0, 0.06])]
+    out = VR.ranking_summary(values, gains)
+    assert out["corr_value_true_gain"] == pytest.approx((1.0 + np.corrcoef([2, 1, 0], [0, 0, 0.06])[0, 1]) / 2)
+    assert out["value_pick_beats_average"] == pytest.approx(0.5)  # 0.03 > 0.02; 0.0 < 0.02
+    assert out["true_gain_of_value_pick_m"] == pytest.approx((0.03 + 0.0) / 2)
+    assert out["true_gain_of_average_m"] == pytest.approx((0.02 + 0.02) / 2)
+    assert out["true_gain_of_best_m"] == pytest.approx((0.03 + 0.06) / 2)  # what a perfect ranker would pick
+    assert out["true_gain_spread_m"] == pytest.approx((np.std([0.01, 0.02, 0.03]) + np.std([0, 0, 0.06])) / 2)
+    assert VR.ranking_summary([], [])["true_gain_of_best_m"] is None

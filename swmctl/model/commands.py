@@ -37,17 +37,22 @@ def resolve_checkpoint(path: Path | None) -> Path:
 
 
 def run_train(saqa: Path | None, out: Path | None, config: Path | None, base_model: Path | str | None, lora: bool,
-              max_minutes: float | None, max_steps: int | None, seed: int | None) -> None:
+              max_minutes: float | None, max_steps: int | None, seed: int | None,
+              init_from: Path | None = None) -> None:
     """``swmctl train`` of the world model: the embedded one, or with ``base_model`` a local
-    PaliGemma checkpoint fine-tuned in full or, with ``lora``, through LoRA adapters."""
+    PaliGemma checkpoint fine-tuned in full or, with ``lora``, through LoRA adapters; with
+    ``init_from`` (or the config's ``init_from``) a trained world model fine-tuned on new data."""
     from swmctl.model.train import TrainConfig, check_backbone, train
 
     if saqa is None or out is None:
         raise SwmctlError("swmctl train needs --saqa SAQA_DIR and --out RUN_DIR")
     check_budget_options(max_minutes, max_steps, seed)
     check_backbone(base_model, lora)  # before the progress bar starts
-    cfg = TrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
+    cfg = TrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed,
+                                         "init_from": None if init_from is None else str(init_from)})
     check_model_options(cfg.model, base_model, config)
+    if cfg.init_from is not None:
+        resolve_checkpoint(Path(cfg.init_from))  # a wrong path fails before the progress bar starts
     from swmctl.data.saqa.dataset import read_meta
 
     meta = read_meta(saqa)  # a bad --saqa fails before the progress bar starts

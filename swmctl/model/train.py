@@ -69,6 +69,9 @@ class TrainConfig:
     checkpoint_minutes: float = 5.0  # last/ + trainer_state.pt by time too (swmctl.model.run_state)
     first_checkpoint_minutes: float = 0.5  # the first one early, so a kill in the first minutes loses little
     threads: int = 0  # torch CPU threads; 0: chosen by swmctl.utils.threads (1 when the CPU is shared)
+    # Fine-tune: start from this trained world model's weights and tokenizer (a run folder's best/,
+    # or a checkpoint folder) with a fresh optimiser and schedule, instead of from scratch.
+    init_from: str | None = None
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike | None, overrides: dict[str, Any] | None = None) -> "TrainConfig":
@@ -89,6 +92,8 @@ class TrainConfig:
             raise SwmctlError(f"hue_augment must be a probability in [0, 1], got {self.hue_augment}")
         if self.max_minutes <= 0:
             raise SwmctlError(f"max_minutes must be > 0, got {self.max_minutes}")
+        if self.init_from is not None and self.model:
+            raise SwmctlError("init_from: the architecture is the checkpoint's; drop the model: options")
         check_train_numbers(self)
 
 
@@ -127,6 +132,8 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
     from accelerate import Accelerator
 
     check_backbone(base_model, lora)  # one-line errors before any data is read
+    if cfg.init_from is not None and base_model is not None:
+        raise SwmctlError("init_from and --base-model both choose the starting weights; give one")
 
     saqa_dir, out = Path(saqa_dir), Path(out_dir)
     acc = Accelerator(cpu=not torch.cuda.is_available())
@@ -142,6 +149,9 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
     if resume:
         model = SemanticWorldModel.load(out / "last")
         _check_resume(model, out, base_model, lora)
+        model.network.train()
+    elif cfg.init_from is not None:
+        model = init_model(cfg.init_from, world, stats, _all_questions(saqa_dir))
         model.network.train()
     elif base_model is not None:
         model = SemanticWorldModel.build([], stats, world, io["source_image_size"], base_model=base_model, lora=lora,
@@ -226,6 +236,8 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
                 model.network.train()
                 card = {"data": str(saqa_dir), "steps": step, "test accuracy": f"{rep.accuracy:.4f}",
                         "test balanced accuracy": f"{rep.balanced_accuracy:.4f}"}
+                if cfg.init_from is not None:
+                    card["fine-tuned from"] = str(cfg.init_from)
                 score = selection_score(rep.balanced_accuracy, None if rank is None else rank.mean_auc)
                 if rank is not None:
                     card["test ranking AUC"] = f"{rank.mean_auc:.4f}"
@@ -244,6 +256,28 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
         if on_log is not None and acc.is_main_process:
             on_log(record)
     return record
+
+
+def init_model(init_from: str | os.PathLike, world: str, stats: ActionStats, questions: list[str]) -> SemanticWorldModel:
+    """The trained world model a fine-tune starts from, checked against the data it will see:
+    the same world, action bounds, and a vocabulary that has every word of the questions (an
+    unknown word would silently become [UNK])."""
+    from swmctl.model.commands import resolve_checkpoint
+
+    model = SemanticWorldModel.load(resolve_checkpoint(Path(init_from)))
+    if model.world != world:
+        raise SwmctlError(f"init_from {init_from} is a {model.world} model, the data is {world}")
+    if model.action_stats.dim != stats.dim or not (np.allclose(model.action_stats.low, stats.low)
+                                                   and np.allclose(model.action_stats.high, stats.high)):
+        raise SwmctlError(f"init_from {init_from} normalises actions from other bounds than the {world} data's")
+    unk = model.tokenizer.unk_token_id
+    if unk is not None:
+        ids = model.tokenizer(questions)["input_ids"]
+        for q, row in zip(questions, ids):
+            if unk in row:
+                raise SwmctlError(f"init_from {init_from}: its vocabulary lacks a word of the question {q!r}; "
+                                  "train from scratch on this data")
+    return model
 
 
 def selection_score(balanced_accuracy: float, ranking_auc: float | None) -> float:

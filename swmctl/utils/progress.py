@@ -11,12 +11,12 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 
 @contextmanager
-def collect_progress(total: int) -> Iterator[Callable[[dict[str, Any], Any], None]]:
-    """A progress bar for ``collect``: episodes, steps/s and success so far."""
+def collect_progress(total: int, enabled: bool = True) -> Iterator[Callable[[dict[str, Any], Any], None]]:
+    """A progress bar for ``collect``: episodes, steps/s and success so far (none if not ``enabled``)."""
     progress = Progress(
         TextColumn("[bold]collect"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
         TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=Console(stderr=True),
-        transient=False,
+        transient=False, disable=not enabled,
     )
     t0 = time.perf_counter()
     with progress:
