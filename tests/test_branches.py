@@ -231,6 +231,8 @@ def test_ranking_metrics_on_stub_models(branch_saqa):
     finally:
         M.GroupedBatcher.make_batch = make
     assert all(v == 1.0 for v in rep.auc.values())
+    d = rep.to_dict()  # what --eval-only --json writes: the family means too
+    assert d["mean_auc"] == 1.0 and (d["mean_auc_policy"] == 1.0 if rep.auc_policy else d["mean_auc_policy"] != d["mean_auc_policy"])
 
 
 def test_pairwise_rank_loss_known_numbers():

@@ -172,7 +172,8 @@ def run_eval_only(model: Path | None, saqa: Path | None, json_out: bool) -> None
 def _print_ranking(console: Console, split: str, rep: Any) -> None:
     """The within-start ranking table of :func:`swmctl.model.metrics.evaluate_ranking`."""
     t = Table(title=f"{split}: {rep.groups} branch question groups, {rep.rows} rows; within-start AUC "
-              f"{rep.mean_auc:.3f} (fine spread {rep.mean_auc_fine:.3f}); branch accuracy "
+              f"{rep.mean_auc:.3f} (fine spread {rep.mean_auc_fine:.3f}"
+              + (f", base-policy samples {rep.mean_auc_policy:.3f}" if rep.auc_policy else "") + "); branch accuracy "
               f"{rep.accuracy.get('all', float('nan')):.3f}, shuffled actions "
               f"{rep.shuffled_accuracy.get('all', float('nan')):.3f}", title_justify="left")
     for c in ("family", "AUC", "pairs", "AUC fine", "AUC policy", "accuracy", "shuffled", "drop"):

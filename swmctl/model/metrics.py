@@ -170,9 +170,13 @@ class RankReport:
     def mean_auc_fine(self) -> float:
         return float(np.mean(list(self.auc_fine.values()))) if self.auc_fine else float("nan")
 
+    @property
+    def mean_auc_policy(self) -> float:
+        return float(np.mean(list(self.auc_policy.values()))) if self.auc_policy else float("nan")
+
     def to_dict(self) -> dict:
         d = dict(self.__dict__)
-        d["mean_auc"], d["mean_auc_fine"] = self.mean_auc, self.mean_auc_fine
+        d["mean_auc"], d["mean_auc_fine"], d["mean_auc_policy"] = self.mean_auc, self.mean_auc_fine, self.mean_auc_policy
         return d
 
 
