@@ -112,3 +112,31 @@ def test_ranking_summary_on_known_numbers() -> None:
     assert out["true_gain_of_best_m"] == pytest.approx((0.03 + 0.06) / 2)  # what a perfect ranker would pick
     assert out["true_gain_spread_m"] == pytest.approx((np.std([0.01, 0.02, 0.03]) + np.std([0, 0, 0.06])) / 2)
     assert VR.ranking_summary([], [])["true_gain_of_best_m"] is None
+
+
+def test_push_terms_report_on_a_langtable_episode() -> None:
+    """benchmarks/push_terms.py: every term's correlation and the 'moved' diagnostics, on one replan."""
+    from swmctl.model.actions import ActionStats
+    from swmctl.model.swm import SemanticWorldModel
+    from swmctl.planning.spec import load_task_spec, spec_questions
+
+    spec = importlib.util.spec_from_file_location("push_terms_benchmark", REPO / "benchmarks" / "push_terms.py")
+    PT = importlib.util.module_from_spec(spec)
+    sys.modules["push_terms_benchmark"] = PT
+    spec.loader.exec_module(PT)
+    task = "push_red_moon_to_blue_cube"
+    torch.manual_seed(0)
+    model = SemanticWorldModel.build(list(spec_questions(load_task_spec("langtable", task))),
+                                     ActionStats.from_bounds(-0.03, 0.03, dim=2), "langtable", (180, 320),
+                                     image_size=(90, 160), max_actions=16, d_model=32, conv_channels=32, head_hidden=64)
+    args = VR.build_parser().parse_args(["--model", "unused", "--tasks", task, "--proposer", "oracle_noise",
+                                         "--candidates", "4", "--replans", "2", "--execute", "4"])
+    VR.check_args(args)
+    report = PT.measure(model, task, [6000], args)
+    assert report["replans"] == 2 and report["task"] == task
+    assert len(report["corr_log_p_desired_gain"]) == 2 * 2  # 2 questions x prefixes 8 and 16
+    assert all(c is None or -1.0 <= c <= 1.0 for c in report["corr_log_p_desired_gain"].values())
+    assert 0.0 <= report["share_moving_a"] <= 1.0
+    assert PT.mean_corr([np.array([1.0, 2, 3])], [np.array([2.0, 4, 7])]) == pytest.approx(
+        np.corrcoef([1, 2, 3], [2, 4, 7])[0, 1])
+    assert PT.mean_corr([np.ones(3)], [np.arange(3.0)]) is None  # a constant side: no correlation
