@@ -6,8 +6,9 @@
 #
 # Two lanes run side by side, one CPU thread each (LangTable; OGBench). Every step is
 # resumable: re-running the script skips finished collections and resumes trainings.
-# On 2 CPU cores about 3.5 hours in all (the LangTable lane is the long one: ~70 min collection,
-# 60 min world model, 45 min policy; the stage times measured 2026-12-15 are in README "Shipped models").
+# On 2 CPU cores about 7.5 hours in all. The LangTable lane is the long one: ~70 min world-model
+# collection, 60 min world model, 4 x (11 min demonstrations + 45 min policy), 32 min policy
+# branches, 30 min fine-tune. The stage times measured 2026-12-15 are in README "Shipped models".
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
 W=$(realpath -m "${1:-build/defaults}")
@@ -43,6 +44,24 @@ langtable_lane() {
       --out lt_expert_push_red_moon_to_blue_cube
   swmctl train --kind policy --data lt_expert_push_red_moon_to_blue_cube --task push_red_moon_to_blue_cube \
       --out lt_policy_push_red_moon_to_blue_cube --config "$CFG/policy_langtable.yaml"
+  # second stage of the world model: branches of base policies' own samples (the candidates a
+  # planner compares), from the shipped base and three more 1,800-demo bases, then a 30-minute
+  # fine-tune of lt_swm on all of it (best-of-8 + gradient on the push table: 15.2% -> 32.0%)
+  for t in green_cube_to_blue_moon red_moon_to_green_star red_pentagon_to_blue_moon; do
+    swmctl collect --env langtable --policy expert --task push_$t --seeds 0-1799 --out lt_expert_push_$t
+    swmctl train --kind policy --data lt_expert_push_$t --task push_$t --out lt_policy_push_$t \
+        --config "$CFG/policy_langtable.yaml"
+  done
+  for t in red_moon_to_blue_cube green_cube_to_blue_moon red_moon_to_green_star red_pentagon_to_blue_moon; do
+    seeds=0-39; [ $t = red_moon_to_blue_cube ] && seeds=0-59
+    swmctl collect --env langtable --policy diffusion --policy-run lt_policy_push_$t --task push_$t --seeds $seeds \
+        --branches 8 --branch-every 8 --noise-scale 0.003 --out lt_brpol_push_$t
+  done
+  [ -f lt_saqa_pol/meta.json ] || swmctl make-saqa lt_br_* lt_random lt_brpol_* --out lt_saqa_pol \
+      --test-seeds 25-29,35-39,50-59,90-99 --no-progress
+  swmctl train --saqa lt_saqa_pol --out lt_swm_ft --config "$CFG/swm_langtable_finetune.yaml" --init-from lt_swm
+  swmctl train --eval-only --model lt_swm_ft --saqa lt_saqa --json > lt_swm_ft_eval.json
+  swmctl train --eval-only --model lt_swm_ft --saqa lt_saqa_ood --json > lt_swm_ft_eval_ood.json
 }
 
 ogbench_lane() {
@@ -68,27 +87,29 @@ wait $og
 
 # closed-loop measurements for the model cards (seeds 6000-6049 are never trained on)
 cd "$W"
-swmctl eval --task reach_blue_cube --model lt_swm --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+swmctl eval --task reach_blue_cube --model lt_swm_ft --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_lt_reach_blue_cube
-swmctl eval --task separate_green_star --model lt_swm --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+swmctl eval --task separate_green_star --model lt_swm_ft --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_lt_separate_green_star
 for t in reach_purple_cube separate_green_moon; do
-  swmctl eval --task $t --ood --model lt_swm --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+  swmctl eval --task $t --ood --model lt_swm_ft --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
       --no-report --no-progress --out eval_lt_ood_$t
 done
 swmctl eval --task reach_red --model og_swm --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_og_reach_red
 swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy
+swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --model lt_swm_ft \
+    --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy_swm
 swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy
 
 SHIP="python $HERE/ship_checkpoint.py"
-$SHIP lt_swm/best swm_langtable --eval-only lt_swm_eval.json --eval-only lt_swm_eval_ood.json \
+$SHIP lt_swm_ft/best swm_langtable --eval-only lt_swm_ft_eval.json --eval-only lt_swm_ft_eval_ood.json \
     --eval eval_lt_reach_blue_cube --eval eval_lt_separate_green_star \
-    --eval eval_lt_ood_reach_purple_cube --eval eval_lt_ood_separate_green_moon \
-    --note "data: scripts/build_default_models.sh (LangTable lane), seeds 0-99; held out: seeds 25-29,35-39,50-59,90-99" \
-    --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread"
+    --eval eval_lt_ood_reach_purple_cube --eval eval_lt_ood_separate_green_moon --eval eval_lt_policy_swm \
+    --note "data: scripts/build_default_models.sh (LangTable lane), seeds 0-99, plus branches of four base policies' samples (seeds 0-59 / 0-39); held out: seeds 25-29,35-39,50-59,90-99" \
+    --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread, then scripts/defaults/swm_langtable_finetune.yaml (--init-from), 30 minutes"
 $SHIP og_swm/best swm_ogbench --eval-only og_swm_eval.json --eval eval_og_reach_red \
     --note "data: 100 expert stack_blue_yellow + 100 mix episodes with branches, seeds 0-99; held out: 90-99" \
     --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread"
