@@ -113,8 +113,9 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
 AUTO_PLANNER = "auto"
 # Best-of-8 base-policy samples refined by gradient ascent: the better of the two planners measured
 # over a base policy (docs/base-policy.md: 30% against MPPI's 16% and the base's 28% on
-# push_red_moon_to_blue_cube; 10% against 6% over the weaker base before it). It does not beat the
-# base alone reliably yet. The paper's setting is the same with 1 proposal.
+# push_red_moon_to_blue_cube; 10% against 6% over the weaker base before it). With the world model
+# fine-tuned on base-policy branches it lifts the five push bases from 18.4% to 32.0% on average.
+# The paper's setting is the same with 1 proposal.
 DEFAULT_POLICY_PROPOSALS = 8
 
 
