@@ -13,9 +13,10 @@ oracle with noise), after ``--skip`` trunk actions:
   "the block was pushed" with "it got closer"? With the share of candidates that move block a
   more than 2 cm and the mean gain of those and of the rest.
 
-Correlations are within one replan, averaged over the replans where both sides vary.
+Correlations are within one replan, averaged over the replans where both sides vary. The options
+are value_ranking.py's (LangTable push tasks only; a JSON list, one report per task).
 
-    python benchmarks/push_terms.py --model swmctl/pretrained/swm_langtable --task push_red_pentagon_to_blue_moon \\
+    python benchmarks/push_terms.py --model swmctl/pretrained/swm_langtable --tasks push_red_pentagon_to_blue_moon \\
         --policy runs/table/policies/push_red_pentagon_to_blue_moon --seeds 6000-6005 --skip 24
 """
 
@@ -26,7 +27,7 @@ import importlib.util
 import json
 import sys
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -60,21 +61,11 @@ def mean_corr(xs: list[np.ndarray], ys: list[np.ndarray]) -> float | None:
 
 def predicted_gain(model: SemanticWorldModel, image: np.ndarray, cands: np.ndarray, question: str) -> np.ndarray:
     """(N,) how much closer the model's predicted positions of the question's two blocks get over the chunk."""
-    captured: dict[str, torch.Tensor] = {}
-    forward = model.network.forward
-
-    def spy(*a: Any, **k: Any) -> dict[str, torch.Tensor]:
-        out = forward(*a, **k)
-        captured["now"], captured["future"] = out["object_now"], out["object_future"]
-        return out
-
-    model.network.forward = spy
-    try:
-        with torch.no_grad():
-            model.score(image, torch.from_numpy(cands), [question], [cands.shape[1]])
-    finally:
-        model.network.forward = forward
-    now, fut = captured["now"].numpy(), captured["future"].numpy()  # (N, roles + robot, 2): a, b, robot
+    with torch.no_grad():
+        out, _ = model.forward_rows(image, torch.from_numpy(cands), [question], [cands.shape[1]])
+    if "object_future" not in out:
+        raise SwmctlError("--model: only the embedded world model predicts object positions")
+    now, fut = out["object_now"].numpy(), out["object_future"].numpy()  # (N, roles + robot, 2): a, b, robot
     return np.linalg.norm(now[:, 0] - now[:, 1], axis=-1) - np.linalg.norm(fut[:, 0] - fut[:, 1], axis=-1)
 
 
@@ -116,8 +107,8 @@ def measure(model: SemanticWorldModel, task: str, seeds: list[int], args: argpar
     terms: dict[str, float | None] = {}
     for qi, q in enumerate(subgoal.questions):
         for j, length in enumerate(prefixes):
-            logp: Callable[[np.ndarray], np.ndarray] = lambda p, j=j, qi=qi: np.log(np.clip(p[:, j, qi], 1e-6, 1.0))
-            terms[f"{q} @ {length}"] = mean_corr([logp(p) for p in rec["p"]], rec["gain"])
+            logp = [np.log(np.clip(p[:, j, qi], 1e-6, 1.0)) for p in rec["p"]]
+            terms[f"{q} @ {length}"] = mean_corr(logp, rec["gain"])
     moved = np.concatenate(rec["moved"]) > MOVED_M
     gains = np.concatenate(rec["gain"])
     return {"task": task, "proposer": args.proposer, "skip": args.skip, "replans": len(rec["v"]),
@@ -131,43 +122,22 @@ def measure(model: SemanticWorldModel, task: str, seeds: list[int], args: argpar
             "gain_otherwise_m": float(gains[~moved].mean()) if (~moved).any() else None}
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--model", required=True)
-    ap.add_argument("--task", required=True, help="a LangTable push task, push_A_to_B")
-    ap.add_argument("--proposer", choices=("policy", "oracle_noise"), default="policy")
-    ap.add_argument("--policy", help="the base-policy run (with --proposer policy)")
-    ap.add_argument("--seeds", default="6000-6005")
-    ap.add_argument("--skip", type=int, default=0, help="trunk actions before the first replan")
-    ap.add_argument("--replans", type=int, default=4)
-    ap.add_argument("--execute", type=int, default=4)
-    ap.add_argument("--candidates", type=int, default=8)
-    ap.add_argument("--objective", choices=("logprob", "prob"), default=None)
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--out", help="also write the JSON report here")
-    return ap
-
-
 def main() -> None:
-    args = build_parser().parse_args()
+    VR = _value_ranking()
+    ap = VR.build_parser()  # the same episodes and candidates as value_ranking, so the same options
+    ap.description = __doc__
+    args = ap.parse_args()
+    tasks = VR.check_args(args)  # one-line exits for bad tasks, counts and a missing policy
+    if args.world != "langtable":
+        raise SystemExit("--world: push_terms takes LangTable push tasks apart (langtable only)")
     try:
-        VR = _value_ranking()
-        # the shared checks of value_ranking: task names, counts, the policy run
-        vr_args = VR.build_parser().parse_args(
-            ["--model", args.model, "--tasks", args.task, "--proposer", args.proposer, "--seeds", args.seeds,
-             "--candidates", str(args.candidates), "--replans", str(args.replans), "--execute", str(args.execute),
-             "--skip", str(args.skip)] + (["--policy", args.policy] if args.policy else [])
-            + (["--objective", args.objective] if args.objective else []))
-        VR.check_args(vr_args)
-        if args.skip < 0:
-            raise SwmctlError(f"--skip must be >= 0, got {args.skip}")
         torch.set_num_threads(args.threads)
         model = SemanticWorldModel.load(resolve_checkpoint(Path(args.model)))
-        report = measure(model, args.task, parse_seed_spec(args.seeds), vr_args)
+        reports = [measure(model, task, parse_seed_spec(args.seeds), args) for task in tasks]
     except SwmctlError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
-    text = json.dumps(report, indent=1)
+    text = json.dumps(reports, indent=1)
     print(text)
     if args.out:
         from swmctl.utils.io import atomic_path

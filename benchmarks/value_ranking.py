@@ -470,7 +470,10 @@ def main() -> None:
     text = json.dumps(report, indent=2)
     print(text)
     if args.out:
-        Path(args.out).write_text(text + "\n")
+        from swmctl.utils.io import atomic_path
+
+        with atomic_path(Path(args.out)) as tmp:  # a crash never leaves a torn report
+            tmp.write_text(text + "\n")
 
 
 if __name__ == "__main__":

@@ -103,3 +103,17 @@ def check_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
                                                     for v in stats[k]) for k in ("low", "high"))):
         raise SwmctlError(f"{p / 'action_stats.json'}: fields 'low' and 'high' must be lists of numbers")
     return meta
+
+
+def resolve_checkpoint(path: Path | None) -> Path:
+    """A run folder (its ``best/`` checkpoint) or a checkpoint folder itself."""
+    if path is None:
+        raise SwmctlError("--model RUN_DIR is required (a folder made by 'swmctl train')")
+    p = Path(path)
+    if not p.exists():
+        raise SwmctlError(f"no such model folder: {p}")
+    for cand in (p / "best", p / "last", p):
+        if any((cand / f).exists() for f in ("model.safetensors", "config.json", "swm.json")):
+            check_checkpoint(cand)  # an incomplete best/ is an error, not a silent fall-back to last/
+            return cand
+    raise SwmctlError(f"{p} holds no world-model checkpoint (model.safetensors)")

@@ -12,7 +12,7 @@ from rich.table import Table
 
 from swmctl.data.saqa.checks import check_test_split
 from swmctl.errors import SwmctlError
-from swmctl.model.checkpoint import check_checkpoint
+from swmctl.model.checkpoint import check_checkpoint, resolve_checkpoint  # noqa: F401 (re-exported)
 from swmctl.utils import validate
 from swmctl.utils.lock import FolderLock
 from swmctl.utils.outdirs import check_out_folder
@@ -20,20 +20,6 @@ from swmctl.utils.schema import check_against_defaults, init_defaults
 from swmctl.utils.signals import stop_requests
 from swmctl.utils.threads import apply_threads
 from swmctl.model.inputs import check_action_bounds, load_actions, load_image  # noqa: F401 (re-exported)
-
-
-def resolve_checkpoint(path: Path | None) -> Path:
-    """A run folder (its ``best/`` checkpoint) or a checkpoint folder itself."""
-    if path is None:
-        raise SwmctlError("--model RUN_DIR is required (a folder made by 'swmctl train')")
-    p = Path(path)
-    if not p.exists():
-        raise SwmctlError(f"no such model folder: {p}")
-    for cand in (p / "best", p / "last", p):
-        if any((cand / f).exists() for f in ("model.safetensors", "config.json", "swm.json")):
-            check_checkpoint(cand)  # an incomplete best/ is an error, not a silent fall-back to last/
-            return cand
-    raise SwmctlError(f"{p} holds no world-model checkpoint (model.safetensors)")
 
 
 def run_train(saqa: Path | None, out: Path | None, config: Path | None, base_model: Path | str | None, lora: bool,

@@ -235,6 +235,15 @@ class SemanticWorldModel:
                        prefix_lengths: Sequence[int] | None,
                        image_features: torch.Tensor | None) -> tuple[torch.Tensor, tuple[int, int, int]]:
         """The answer logits of every (candidate, prefix, question) row and the (N, P, Q) shape."""
+        out, shape = self.forward_rows(image, candidates, questions, prefix_lengths, image_features)
+        return out["logits"], shape
+
+    def forward_rows(self, image: np.ndarray | None, candidates: torch.Tensor, questions: Sequence[str],
+                     prefix_lengths: Sequence[int] | None = None, image_features: torch.Tensor | None = None
+                     ) -> tuple[dict[str, torch.Tensor], tuple[int, int, int]]:
+        """The network's whole output for every (candidate, prefix, question) row, rows ordered
+        (candidate, prefix, question), and the (N, P, Q) shape: the answer ``logits`` and, for the
+        embedded model, what it predicts on the way (``object_now`` / ``object_future`` positions)."""
         dev = self.device
         cand = torch.as_tensor(candidates, dtype=torch.float32)
         self.check_actions(cand)
@@ -259,7 +268,7 @@ class SemanticWorldModel:
         ids = ids[None, None].expand(n, npre, nq, length).reshape(n * npre * nq, length)
         am = am[None, None].expand(n, npre, nq, length).reshape(n * npre * nq, length)
         img_idx = torch.zeros(len(ids), dtype=torch.long, device=dev)
-        return self.network(feats, img_idx, ids, am, acts, amask)["logits"], (n, npre, nq)
+        return self.network(feats, img_idx, ids, am, acts, amask), (n, npre, nq)
 
     @torch.no_grad()
     def prob_yes(self, image: np.ndarray, actions: np.ndarray | None, questions: Sequence[str]) -> np.ndarray:

@@ -27,6 +27,7 @@ from swmctl.data.saqa import SaqaDataset
 from swmctl.errors import SwmctlError
 from swmctl.model.actions import ActionStats
 from swmctl.model.batching import GroupedBatcher
+from swmctl.model.checkpoint import resolve_checkpoint
 from swmctl.model.colour_prior import rotate_hues
 from swmctl.model.metrics import QAReport, RankReport, evaluate, evaluate_ranking
 from swmctl.model.paligemma import check_base_model
@@ -262,8 +263,6 @@ def init_model(init_from: str | os.PathLike, world: str, stats: ActionStats, que
     """The trained world model a fine-tune starts from, checked against the data it will see:
     the same world, action bounds, and a vocabulary that has every word of the questions (an
     unknown word would silently become [UNK])."""
-    from swmctl.model.commands import resolve_checkpoint
-
     model = SemanticWorldModel.load(resolve_checkpoint(Path(init_from)))
     if model.world != world:
         raise SwmctlError(f"init_from {init_from} is a {model.world} model, the data is {world}")
