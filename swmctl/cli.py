@@ -58,6 +58,12 @@ def collect(
                                            "state (physics only) and store their states with the episode."),
     branch_every: int = typer.Option(4, help="Trunk steps between branch points (with --branches)."),
     branch_horizon: int = typer.Option(16, help="Actions per branch chunk (with --branches)."),
+    branch_kinds: Optional[str] = typer.Option(None, help="The kinds of the --branches chunks of every point, in "
+                                               "order, kind*n repeating one, e.g. 'policy*4,oracle,push_away*2,"
+                                               "oracle_noise' (LangTable: oracle, oracle_noise, oracle_rotated, "
+                                               "other_push, other_reach, sweep, random, policy, push_away). "
+                                               "Default: the world's mix (half base-policy samples with "
+                                               "--policy-run)."),
     policy_run: Optional[Path] = typer.Option(None, help="--policy diffusion: the base-policy run folder "
                                               "('swmctl train --kind policy'); its samples also become branches."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
@@ -71,6 +77,7 @@ def collect(
     from swmctl.data.collect import collect as run_collect
     from swmctl.data.collect_checks import DEFAULT_POLICY, check_collect_request, default_collect_out
     from swmctl.envs import CollectConfig
+    from swmctl.envs.base import parse_branch_kinds
     from swmctl.utils.lock import FolderLock
     from swmctl.utils.progress import collect_progress
     from swmctl.utils.seeds import parse_seed_spec
@@ -84,6 +91,7 @@ def collect(
     cfg = CollectConfig(env=env, policy=policy, task=task, ood=ood, noise_scale=noise_scale,
                         random_prob=random_prob, max_steps=max_steps, branches=branches or 0,
                         branch_every=branch_every, branch_horizon=branch_horizon,
+                        branch_kinds=parse_branch_kinds(branch_kinds),
                         policy_run=None if policy_run is None else str(policy_run))
     check_collect_request(cfg, out)  # fail on bad input before the progress bar starts
     if not out_given:

@@ -89,6 +89,29 @@ def test_branches_are_deterministic_by_seed(trunk_pair):
     assert not np.array_equal(ep.branches.actions[:6], other.branches.actions[:6])
 
 
+def test_branch_kinds_choose_the_mix_and_push_away_pushes_the_named_block_from_its_partner():
+    """--branch-kinds sets every point's kinds in order; push_away is the separate oracle on the
+    trunk's own push pair, so the red moon ends farther from the blue cube than it started."""
+    cfg = _cfg(max_steps=60, branches=3, branch_every=6, branch_horizon=16,
+               branch_kinds=("oracle", "push_away", "push_away"))
+    ep, _ = WORLD.collect_episode(cfg, 3)  # a short push: the peg is at the moon from the start
+    br = ep.branches
+    points = len(np.unique(br.start))
+    assert points >= 2 and [br.kinds[k] for k in br.kind] == ["oracle", "push_away", "push_away"] * points
+    names = ep.attrs["block_names"]
+    a, b = names.index("red_moon"), names.index("blue_cube")
+    d = np.linalg.norm(br.states["block_xy"][:, :, a] - br.states["block_xy"][:, :, b], axis=-1)  # (branch, t)
+    moved = np.linalg.norm(br.states["block_xy"][:, -1, a] - br.states["block_xy"][:, 0, a], axis=-1)
+    away = br.kind == br.kinds.index("push_away")
+    assert np.all(d[away, -1] > d[away, 0] + 0.02) and np.all(moved[away] > 0.02)
+    oracle = br.kind == br.kinds.index("oracle")
+    assert np.all(d[oracle, -1] < d[oracle, 0] - 0.02)  # the expert from the same states brings them closer
+    assert not np.array_equal(br.actions[1], br.actions[2])  # noisy: two push_away chunks of a point differ
+    # the manifest of a default collection is unchanged by the new field (old collections resume)
+    assert "branch_kinds" not in _cfg(branches=2).to_dict()
+    assert CollectConfig.from_dict(cfg.to_dict()) == cfg
+
+
 def test_push_experts_go_on_until_the_blocks_touch():
     ep, _ = WORLD.collect_episode(_cfg(max_steps=120), 0)
     names = ep.attrs["block_names"]
@@ -282,6 +305,11 @@ def test_kill_9_mid_branching_resumes_to_the_same_collection(tmp_path):
     (["--policy", "diffusion"], "needs --policy-run"),
     (["--policy", "diffusion", "--policy-run", "/nonexistent/run"], "no such policy folder"),
     (["--policy", "random", "--policy-run", "/nonexistent/run"], "only applies to --policy diffusion"),
+    (["--branches", "2", "--branch-kinds", "oracle,push_away,random"], "names 3 kinds for --branches 2"),
+    (["--branches", "2", "--branch-kinds", "oracle,teleport"], "unknown branch kind 'teleport'"),
+    (["--branches", "2", "--branch-kinds", "oracle*0,random"], "bad --branch-kinds entry"),
+    (["--branches", "2", "--branch-kinds", "policy*2"], "needs --policy diffusion"),
+    (["--branch-kinds", "oracle"], "--branch-kinds needs --branches"),
 ])
 def test_bad_branch_options_are_one_line_errors(tmp_path, extra, msg):
     base = ["--env", "langtable", "--task", PUSH, "--seeds", "0", "--max-steps", "3", "--out", str(tmp_path / "o")]

@@ -31,14 +31,25 @@ class CollectConfig:
     branches: int = 0
     branch_every: int = 4
     branch_horizon: int = 16
+    # The kinds of the ``branches`` chunks of every point, in order (names of the world's
+    # ``branches.KINDS``); empty = the world's default mix.
+    branch_kinds: tuple[str, ...] = ()
     policy_run: str | None = None  # --policy diffusion: the base-policy run folder
     extra: dict[str, Any] = field(default_factory=dict)  # world-specific options
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        d = asdict(self)
+        # left out when empty, so the manifests of collections made before the field still match
+        if self.branch_kinds:
+            d["branch_kinds"] = list(self.branch_kinds)
+        else:
+            del d["branch_kinds"]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "CollectConfig":
+        d = dict(d)
+        d["branch_kinds"] = tuple(d.get("branch_kinds") or ())
         return cls(**d)
 
     def check_branches(self) -> None:
@@ -55,6 +66,42 @@ class CollectConfig:
             raise SwmctlError(f"--branch-every must be >= 1, got {self.branch_every}")
         if self.branches and self.branch_horizon <= 0:
             raise SwmctlError(f"--branch-horizon must be >= 1, got {self.branch_horizon}")
+        if self.branch_kinds and not self.branches:
+            raise SwmctlError("--branch-kinds needs --branches")
+        if self.branch_kinds and len(self.branch_kinds) != self.branches:
+            raise SwmctlError(f"--branch-kinds names {len(self.branch_kinds)} kinds for --branches {self.branches}: "
+                              "give one per branch (kind*n repeats one)")
+
+    def check_branch_kinds(self, known: tuple[str, ...], has_policy: bool) -> None:
+        """One-line errors for ``branch_kinds`` a world cannot roll out."""
+        from swmctl.errors import SwmctlError
+
+        unknown = [k for k in self.branch_kinds if k not in known]
+        if unknown:
+            raise SwmctlError(f"unknown branch kind {unknown[0]!r} for {self.env}: choose from {', '.join(known)}")
+        if "policy" in self.branch_kinds and not has_policy:
+            raise SwmctlError("branch kind 'policy' needs --policy diffusion --policy-run RUN")
+
+
+def parse_branch_kinds(text: str | None) -> tuple[str, ...]:
+    """``"policy*4,oracle,push_away*2"`` -> the seven kinds in order (``kind*n`` repeats a kind)."""
+    from swmctl.errors import SwmctlError
+
+    kinds: list[str] = []
+    for item in (text or "").split(","):
+        item = item.strip()
+        if not item:
+            continue
+        name, _, count = item.partition("*")
+        name = name.strip()
+        try:
+            n = int(count) if count else 1
+        except ValueError:
+            n = 0
+        if not name or n < 1:
+            raise SwmctlError(f"bad --branch-kinds entry {item!r}: write kind or kind*n with n >= 1")
+        kinds += [name] * n
+    return tuple(kinds)
 
 
 @dataclass

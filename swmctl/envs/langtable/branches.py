@@ -15,7 +15,12 @@ The chunks span what a planner compares from one start:
   block, or this block elsewhere; reach some block);
 - ``sweep``: a straight line towards a random block (+-30 degrees) at a random speed;
 - ``random``: uniform random actions in [-0.025, 0.025] (the paper's suboptimal data);
-- ``policy``: samples of a base policy (given by the collect runner as a proposer).
+- ``policy``: samples of a base policy (given by the collect runner as a proposer);
+- ``push_away``: the oracle pushing the block of the trunk's current push subgoal *away* from its
+  partner (a random pair for trunks without one): contact with the named block in the wrong
+  direction, the counter-example to "the pushed block ends up closer" that expert data lacks
+  (with oracle_noise's noise, so that several of one point differ).
+  Not in the default mix; ask for it with ``swmctl collect --branch-kinds``.
 """
 
 from __future__ import annotations
@@ -33,7 +38,9 @@ from swmctl.envs.langtable.env import ACTION_LIMIT, LangTableEnv, scene_state
 from swmctl.envs.langtable.oracles import RANDOM_LIMIT, NoisyPolicy, PlayPolicy, SubgoalOracle, TaskOracle
 from swmctl.envs.langtable.tasks import Subgoal
 
-KINDS = ("oracle", "oracle_noise", "oracle_rotated", "other_push", "other_reach", "sweep", "random", "policy")
+# Stored as indices into this tuple (with the names), so new kinds are appended, never inserted.
+KINDS = ("oracle", "oracle_noise", "oracle_rotated", "other_push", "other_reach", "sweep", "random", "policy",
+         "push_away")
 # The order branch kinds are assigned in (cycled for K beyond its length); "oracle" comes first
 # because "oracle_rotated" replays its chunk.
 _MIX = ("oracle", "oracle_noise", "other_push", "sweep", "oracle_noise", "oracle_rotated", "random",
@@ -52,6 +59,17 @@ def branch_plan(k: int, with_policy: bool) -> list[str]:
     if "oracle_rotated" in kinds and "oracle" not in kinds:
         kinds[kinds.index("oracle_rotated")] = "oracle"
     return kinds
+
+
+def current_push(info: dict[str, Any]) -> tuple[str, str] | None:
+    """(block, partner) of the trunk task's current subgoal when it is a push, else None."""
+    task = info.get("task")
+    subgoals = (task.get("subgoals") or []) if isinstance(task, dict) else []
+    i = int(info.get("subgoal_index") or 0)
+    if not subgoals:
+        return None
+    g = subgoals[min(i, len(subgoals) - 1)]
+    return (g["block"], g["other"]) if g.get("kind") == "push" and g.get("other") else None
 
 
 def expert_of(policy: Any) -> Any | None:
@@ -147,6 +165,10 @@ class BranchRoller:
                     chunk = _rotate(base, sign * np.deg2rad(rng.uniform(20.0, 180.0)))
                 elif kind in ("other_push", "other_reach"):
                     controller = self._random_oracle(info, names, rng, push=kind == "other_push")
+                elif kind == "push_away":
+                    controller = self._push_away(info, names, rng)
+                    # the controller is deterministic: noise (as oracle_noise) makes several differ
+                    noise = float(np.exp(rng.uniform(*np.log(NOISE_RANGE))))
                 elif kind == "sweep":
                     chunk = self._sweep(info, names, rng)
                 elif kind == "random":
@@ -186,6 +208,15 @@ class BranchRoller:
         a, b = rng.choice(len(names), size=2, replace=False)
         g = Subgoal("push", names[a], other=names[b]) if push else Subgoal("reach", names[a])
         return SubgoalOracle(g, names)
+
+    def _push_away(self, info: dict[str, Any], names: list[str], rng: np.random.Generator) -> SubgoalOracle:
+        """The separate oracle on the current push subgoal's pair: its block pushed from its partner."""
+        goal = current_push(info)
+        if goal is None:
+            a, b = (names[i] for i in rng.choice(len(names), size=2, replace=False))
+        else:
+            a, b = goal
+        return SubgoalOracle(Subgoal("separate", a, avoid=(b,)), names)
 
     def _sweep(self, info: dict[str, Any], names: list[str], rng: np.random.Generator) -> np.ndarray:
         peg = np.asarray(info["peg_xy"], np.float64)

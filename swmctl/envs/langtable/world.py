@@ -14,6 +14,7 @@ from swmctl.envs.langtable import scene as S
 from swmctl.envs.langtable.blocks import BLOCK_HEIGHT, display_name
 from swmctl.envs.langtable.env import EPISODE_STEPS, LangTableEnv
 from swmctl.envs.langtable.oracles import RANDOM_LIMIT, NoisyPolicy, PlayPolicy, Policy, RandomPolicy, TaskOracle
+from swmctl.envs.langtable.branches import KINDS as BRANCH_KINDS
 from swmctl.envs.langtable.branches import BranchRoller, stack_branches
 from swmctl.envs.langtable.tasks import block_set_for, parse_task
 from swmctl.errors import SwmctlError
@@ -54,6 +55,7 @@ class LangTableWorld:
         if cfg.policy in ("expert", "noisy", "diffusion") and not cfg.task:
             raise SwmctlError(f"--policy {cfg.policy} needs --task (e.g. push_red_moon_to_blue_cube)")
         cfg.check_branches()
+        cfg.check_branch_kinds(BRANCH_KINDS, has_policy=cfg.policy == "diffusion")
         if cfg.policy == "diffusion" and not cfg.policy_run:
             raise SwmctlError("--policy diffusion needs --policy-run RUN_DIR (a base policy made by "
                               "'swmctl train --kind policy')")
@@ -131,7 +133,7 @@ class LangTableWorld:
         roller = None
         if cfg.branches:
             propose = (lambda n: proposer.propose(n, gen)) if diffusion else None
-            roller = BranchRoller(env, cfg.branches, cfg.branch_horizon, propose)
+            roller = BranchRoller(env, cfg.branches, cfg.branch_horizon, propose, kinds=list(cfg.branch_kinds) or None)
         frames, actions, states = [obs], [], [env.state()]
         b_start: list[int] = []
         b_kind: list[int] = []

@@ -87,6 +87,9 @@ class OGBenchCubeWorld:
         if cfg.policy not in POLICIES:
             raise SwmctlError(f"unknown policy {cfg.policy!r} for env ogbench: choose one of {', '.join(POLICIES)}")
         cfg.check_branches()
+        from swmctl.envs.ogbench_cube.branches import KINDS as BRANCH_KINDS
+
+        cfg.check_branch_kinds(BRANCH_KINDS, has_policy=False)
         task: str | None = None
         if cfg.task is not None:
             task = parse_task(cfg.task).name
@@ -211,7 +214,8 @@ def simulate(cfg: CollectConfig, seed: int, env: Any | None = None, record_frame
     frames = [ob] if record_frames else []
     policy.reset(env, ob, info)
     cm = _contact_model(env)
-    roller = BranchRoller(env, cfg.branches, cfg.branch_horizon, task, cm) if cfg.branches else None
+    roller = (BranchRoller(env, cfg.branches, cfg.branch_horizon, task, cm, kinds=list(cfg.branch_kinds) or None)
+              if cfg.branches else None)
     # Branches draw from their own stream, so the trunk is the same with or without them.
     branch_rng = np.random.default_rng([seed, 2])
     branch_s = 0.0
