@@ -97,7 +97,7 @@ def measure(model: SemanticWorldModel, task: str, seeds: list[int], args: argpar
                 rec["moved"].append(np.array([np.linalg.norm(s["block_xy"][-1, ia] - s["block_xy"][0, ia])
                                               for s in states]))
                 rec["pred"].append(predicted_gain(model, ep.obs, cands, closer))
-                if not ep.run(args.execute, cands[0]):
+                if not ep.run(args.execute, VR.trunk_chunk(args, ep, cands, rec["v"][-1])):
                     break
         finally:
             ep.close()

@@ -14,6 +14,9 @@ visits, for LangTable push tasks (``--world langtable``) and OGBench stacking (`
    OGBench's noise shape); roll each one out from the current state in a synced shadow simulator
    (physics only: :mod:`swmctl.envs.langtable.branches`, :mod:`swmctl.envs.ogbench_cube.branches`)
    and score all of them with V of the subgoal being pursued (one batched model call);
+   ``--follow pick`` executes V's pick instead (best-of-N closed loop), so that with ``--replans``
+   covering the episode (e.g. 30 x 4 actions) the ranking is measured on the states such a
+   planner visits, per window of trunk steps with ``--step-windows 0,16,48``;
 3. report corr(V, true gain), how often V's pick beats the average candidate, the true gain of
    V's pick and of the average candidate, and, per spec question, accuracy and mean p(yes) when
    the true answer is yes / no. True answers come from the question's own SAQA family predicate
@@ -161,9 +164,9 @@ class Episode:
         self.env.close()
 
     def run(self, n: int, chunk: np.ndarray | None = None) -> bool:
-        """``n`` trunk actions, the oracle's own or the base policy's ``chunk``; False once the episode ended."""
+        """``n`` trunk actions, those of ``chunk`` (the oracle's own when None); False once the episode ended."""
         for k in range(n):
-            act = self.oracle_action() if self.proposer is None else chunk[k]
+            act = self.oracle_action() if chunk is None else chunk[k]
             self.obs, _, terminated, truncated, self.info = self.env.step(np.asarray(act, np.float32))
             self.t += 1
             if self.proposer is not None:
@@ -274,6 +277,8 @@ class Tally:
     phases: list[int] = field(default_factory=list)
     values: list[np.ndarray] = field(default_factory=list)
     gains: list[np.ndarray] = field(default_factory=list)
+    steps: list[int] = field(default_factory=list)  # the trunk step of each replan
+    successes: list[bool] = field(default_factory=list)  # per episode that ended within the replans
     answers: dict[str, tuple[list[float], list[bool]]] = field(default_factory=dict)
     seconds: float = 0.0
 
@@ -323,6 +328,18 @@ def summarize(tally: Tally, task: str, args: argparse.Namespace) -> dict[str, An
                            "seconds": round(tally.seconds, 1)}
     if args.skip:
         out["skip"] = args.skip
+    if args.follow != "proposal":
+        out["follow"] = args.follow
+    if tally.successes:  # episodes that ended (success, or the time limit) within the replans
+        out["episodes_ended"] = len(tally.successes)
+        out["episode_success"] = float(np.mean(tally.successes))
+    edges = [*args.step_windows, None]
+    if len(edges) > 2:  # the ranking per window of trunk steps: early approach vs pushing
+        out["by_step"] = []
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            keep = [k for k, t in enumerate(tally.steps) if t >= lo and (hi is None or t < hi)]
+            ranking = ranking_summary([tally.values[k] for k in keep], [tally.gains[k] for k in keep])
+            out["by_step"].append({"steps": f"{lo}-{'' if hi is None else hi - 1}", "replans": len(keep), **ranking})
     if len(tally.subgoals) > 1:
         out["per_subgoal"] = []
         for i, name in enumerate(tally.subgoals):
@@ -351,6 +368,14 @@ def load_base_policy(world: str, task: str, args: argparse.Namespace) -> Any | N
     return load_proposer(root, world, HORIZON)
 
 
+def trunk_chunk(args: argparse.Namespace, ep: Episode, cands: np.ndarray, v: np.ndarray) -> np.ndarray | None:
+    """What the trunk executes after a replan: V's pick with ``--follow pick`` (best-of-N closed
+    loop), else the proposer's own chunk, or None for the closed-loop oracle."""
+    if args.follow == "pick":
+        return cands[int(np.argmax(v))]
+    return cands[0] if ep.proposer is not None else None
+
+
 def collect(model: SemanticWorldModel, world: str, task: str, seeds: list[int], args: argparse.Namespace) -> Tally:
     """Run the seeds' episodes of ``task`` and measure every replan (module docstring)."""
     spec = load_task_spec(world, task)
@@ -376,9 +401,11 @@ def collect(model: SemanticWorldModel, world: str, task: str, seeds: list[int], 
                 tally.phases.append(phase)
                 tally.values.append(v)
                 tally.gains.append(ep.gains(phase, states))
+                tally.steps.append(ep.t)
                 tally.add_answers(subgoal, np.where(subgoal.desired, p, 1.0 - p), value.prefixes, states,
                                   sources, ep.names)
-                if not ep.run(args.execute, cands[0]):  # the trunk: the proposer's own next actions
+                if not ep.run(args.execute, trunk_chunk(args, ep, cands, v)):
+                    tally.successes.append(bool(ep.info.get("success", False)))  # the episode ran to its end
                     break
         finally:
             ep.close()
@@ -391,6 +418,16 @@ def rank_task(model: SemanticWorldModel, world: str, task: str, seeds: list[int]
 
 
 # -- command line -----------------------------------------------------------------------------------
+def _windows(text: str) -> list[int]:
+    try:
+        edges = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--step-windows takes increasing integers from 0, got {text!r}") from None
+    if not edges or edges[0] != 0 or any(b <= a for a, b in zip(edges, edges[1:])):
+        raise argparse.ArgumentTypeError(f"--step-windows takes increasing integers from 0, got {text!r}")
+    return edges
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", required=True)
@@ -407,6 +444,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--execute", type=int, default=4)
     ap.add_argument("--skip", type=int, help="trunk actions before the first replan (default: langtable 0, "
                     "ogbench 8, so that both stacking subgoals are measured)")
+    ap.add_argument("--follow", choices=("proposal", "pick"), default="proposal",
+                    help="what the trunk executes after each replan: the proposer's own chunk (the base "
+                         "policy's first sample, or the closed-loop oracle), or V's pick among the candidates "
+                         "(best-of-N closed loop: the ranking on the states such a planner visits)")
+    ap.add_argument("--step-windows", type=_windows, default=[0],
+                    help="comma list of trunk steps starting report windows, e.g. 0,16,48 (ranking per "
+                         "window in by_step; with --replans large enough to reach them)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--objective", choices=("logprob", "prob"), default=None,
                     help="the value ranked for every subgoal: sum of W log p(desired) or W p (the paper's); "

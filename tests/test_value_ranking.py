@@ -113,6 +113,46 @@ def test_ranking_summary_on_known_numbers() -> None:
     assert VR.ranking_summary([], [])["true_gain_of_best_m"] is None
 
 
+def test_follow_pick_runs_the_episode_on_the_values_pick_and_reports_step_windows() -> None:
+    """--follow pick: the trunk executes V's pick, so a value that prefers the candidate pushing
+    hardest drives the trunk differently from the proposer's own chunk; by_step splits the replans."""
+    task = "push_red_moon_to_blue_cube"
+    base = ["--model", "unused", "--tasks", task, "--proposer", "oracle_noise", "--candidates", "3", "--replans", "3",
+            "--execute", "4", "--step-windows", "0,8"]
+
+    class Fake:  # V = how far the chunk moves the peg to +x: the pick is the most rightward chunk
+        def __init__(self, *a, **k) -> None:  # noqa: ANN002, ANN003
+            self.prefixes = [8, 16]
+
+        def desired_probs(self, a: torch.Tensor) -> torch.Tensor:
+            return torch.full((a.shape[0], 2, 2), 0.5)
+
+        def __call__(self, a: torch.Tensor) -> torch.Tensor:
+            return a[..., 0].sum(-1)
+
+    orig = VR.ValueFunction
+    VR.ValueFunction = Fake
+    try:
+        runs = {}
+        for follow in ("proposal", "pick"):
+            args = VR.build_parser().parse_args([*base, "--follow", follow])
+            VR.check_args(args)
+            tally = VR.collect(None, "langtable", task, [6000], args)
+            runs[follow] = tally
+            report = VR.summarize(tally, task, args)
+            assert tally.steps == [0, 4, 8]
+            assert [w["steps"] for w in report["by_step"]] == ["0-7", "8-"]
+            assert [w["replans"] for w in report["by_step"]] == [2, 1]
+            assert ("follow" in report) == (follow == "pick")
+    finally:
+        VR.ValueFunction = orig
+    # the same first replan (same start), then different trunks
+    assert np.array_equal(runs["proposal"].gains[0], runs["pick"].gains[0])
+    assert not np.array_equal(runs["proposal"].gains[2], runs["pick"].gains[2])
+    with pytest.raises(SystemExit):
+        VR.build_parser().parse_args([*base[:-2], "--step-windows", "4,2"])
+
+
 def test_push_terms_report_on_a_langtable_episode() -> None:
     """benchmarks/push_terms.py: every term's correlation and the 'moved' diagnostics, on one replan."""
     from swmctl.model.actions import ActionStats
