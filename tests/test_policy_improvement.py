@@ -238,9 +238,14 @@ def test_multistep_closed_loop_switches_subgoal_and_policy_on_zero_horizon_answe
     cfg = EvalConfig(world="langtable", task=MS1, seeds=(6000,), model="stub", planner=planner,
                      planner_settings=settings, subgoal_policies=(str(tmp_path / "policy0"), str(tmp_path / "policy1")),
                      max_steps=16)
-    rec = evaluate(cfg, tmp_path / "ev")["per_episode"][0]
+    info = evaluate(cfg, tmp_path / "ev")
+    rec = info["per_episode"][0]
     assert rec["steps"] == 16 and rec["subgoal_reached"] == 1
     assert rec["subgoal_switch_steps"] == [8]  # judged done before the third chunk (after 2 frames)
+    # the stub judged wrongly: the env's own progress says the first push was not done then
+    assert rec["true_subgoal_at_switch"] == [0] and rec["true_subgoals_done"] == 0
+    agg = info["aggregated"]
+    assert (agg["first_subgoal_done"], agg["subgoal_switches"], agg["premature_switches"]) == (0, 1, 1)
     assert len(calls) == 4 and calls[0] == calls[1] != calls[2] == calls[3]  # the second policy took over
     saved = json.loads((tmp_path / "ev" / "eval_config.json").read_text())
     assert saved["subgoal_policies"] == [str(tmp_path / "policy0"), str(tmp_path / "policy1")]

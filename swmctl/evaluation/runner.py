@@ -160,8 +160,14 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
     agent.observe(frame, info)
     frames = [frame] if video is not None else None
     success, steps, done = success_of(info), 0, success_of(info)
+    # the env's own (privileged) subgoal progress at each of the agent's switches: a switch made
+    # before the subgoal was truly done is a switching error of the world model's zero-horizon answers
+    true_at_switch: list[int] = []
     while not done:
-        for action in agent.act(frame):
+        switches = len(agent.stats.subgoal_switches)
+        chunk = agent.act(frame)
+        true_at_switch += [int(info.get("subgoal_index", 0))] * (len(agent.stats.subgoal_switches) - switches)
+        for action in chunk:
             frame, _, terminated, truncated, info = env.step(action)
             steps += 1
             agent.observe(frame, info)
@@ -177,6 +183,11 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
            "mean_value_gain": float(np.mean(st.value_gain)) if st.value_gain else None,
            "subgoal_reached": agent.subgoal_index, "subgoal_switch_steps": st.subgoal_switches,
            "wall_s": round(time.perf_counter() - t0, 3)}
+    task_info = info.get("task")
+    if "subgoal_index" in info and isinstance(task_info, dict) and len(task_info.get("subgoals", [])) > 1:
+        # a multi-step task whose subgoals the env tracks (LangTable)
+        rec["true_subgoals_done"] = int(info["subgoal_index"])  # len(subgoals) on success
+        rec["true_subgoal_at_switch"] = true_at_switch
     if frames is not None:
         write_video(video, frames)
         rec["video"] = str(video.name)
@@ -227,6 +238,17 @@ def _load_done(folder: Path) -> dict[int, dict[str, Any]]:
     return done
 
 
+def subgoal_summary(records: list[dict[str, Any]]) -> dict[str, int]:
+    """For tasks of several subgoals: episodes that truly did the first one, the agent's subgoal
+    switches, and how many of them came before the env's own progress said the subgoal was done."""
+    rec = [r for r in records if "true_subgoal_at_switch" in r]
+    if not rec:
+        return {}
+    switches = [(i, t) for r in rec for i, t in enumerate(r["true_subgoal_at_switch"])]
+    return {"first_subgoal_done": sum(r["true_subgoals_done"] >= 1 for r in rec), "subgoal_switches": len(switches),
+            "premature_switches": sum(t <= i for i, t in switches)}
+
+
 def summarize(cfg: EvalConfig, records: list[dict[str, Any]], eval_s: float) -> dict[str, Any]:
     n = len(records)
     k = sum(r["success"] for r in records)
@@ -236,6 +258,7 @@ def summarize(cfg: EvalConfig, records: list[dict[str, Any]], eval_s: float) -> 
         "config": {**cfg.identity(), "seeds": list(cfg.seeds)},
         "per_episode": sorted(records, key=lambda r: r["seed"]),
         "aggregated": {
+            **subgoal_summary(records),
             "episodes": n, "successes": k, "pc_success": 100.0 * k / n if n else 0.0,
             "ci95": [round(100.0 * lo, 2), round(100.0 * hi, 2)], "interval": "wilson",
             # eval_s is this run's wall time (a resumed run did part of the work earlier);
