@@ -114,7 +114,8 @@ AUTO_PLANNER = "auto"
 # Best-of-8 base-policy samples refined by gradient ascent: the better of the two planners measured
 # over a base policy (docs/base-policy.md: 30% against MPPI's 16% and the base's 28% on
 # push_red_moon_to_blue_cube; 10% against 6% over the weaker base before it). With the world model
-# fine-tuned on base-policy branches it lifts the five push bases from 18.4% to 32.0% on average.
+# fine-tuned on base-policy branches (the shipped one) it lifts the five push bases from 18.4% to
+# 42.8% on average (docs/world-model.md).
 # The paper's setting is the same with 1 proposal.
 DEFAULT_POLICY_PROPOSALS = 8
 
