@@ -18,8 +18,10 @@ visits, for LangTable push tasks (``--world langtable``) and OGBench stacking (`
    covering the episode (e.g. 30 x 4 actions) the ranking is measured on the states such a
    planner visits, per window of trunk steps with ``--step-windows 0,16,48``;
 3. report corr(V, true gain), how often V's pick beats the average candidate, the true gain of
-   V's pick and of the average candidate, and, per spec question, accuracy and mean p(yes) when
-   the true answer is yes / no. True answers come from the question's own SAQA family predicate
+   V's pick and of the average candidate; against the oracle value V* (the spec's value with the
+   true answers: what a perfect world model gives), corr(V, V*) (the model against its own spec)
+   and corr(V*, true gain) (the spec against the gain); and, per spec question, accuracy, mean
+   p(yes) when the true answer is yes / no, and the within-replan ranking AUC among candidates. True answers come from the question's own SAQA family predicate
    (:func:`swmctl.data.saqa.questions.answer_question`) on the rolled-out states.
 
 True gain: LangTable, how much closer the chunk brings the two blocks (:func:`push_gain`);
@@ -270,35 +272,73 @@ def question_sources(world: str, task: str, spec: TaskSpec) -> dict[str, tuple[s
 
 @dataclass
 class Tally:
-    """One task's measurements: per replan the subgoal and each candidate's V and true gain; per
-    answer label (a family), p(yes) and the true answer of every candidate x prefix."""
+    """One task's measurements: per replan the subgoal and each candidate's V, true gain and oracle
+    value V* (below); per answer label (a family), p(yes) and the true answer of every candidate x
+    prefix, and per replan the full-chunk (p(yes), answer) pairs for the within-replan AUC."""
 
     subgoals: list[str] = field(default_factory=list)  # the spec's subgoal names
     phases: list[int] = field(default_factory=list)
     values: list[np.ndarray] = field(default_factory=list)
     gains: list[np.ndarray] = field(default_factory=list)
+    oracle_values: list[np.ndarray] = field(default_factory=list)
     steps: list[int] = field(default_factory=list)  # the trunk step of each replan
     successes: list[bool] = field(default_factory=list)  # per episode that ended within the replans
     answers: dict[str, tuple[list[float], list[bool]]] = field(default_factory=dict)
+    replan_answers: dict[str, list[tuple[np.ndarray, np.ndarray]]] = field(default_factory=dict)
     seconds: float = 0.0
 
     def add_answers(self, subgoal: Subgoal, p_yes: np.ndarray, prefixes: list[int], states: list[States],
-                    sources: Mapping[str, tuple[str, dict[str, str]]], names: list[str]) -> None:
-        """Record p(yes) (N, prefixes, questions) against each question's true answer after each prefix."""
+                    sources: Mapping[str, tuple[str, dict[str, str]]], names: list[str]) -> np.ndarray:
+        """Record p(yes) (N, prefixes, questions) against each question's true answer after each
+        prefix; return the true answers, (N, prefixes, questions) booleans."""
+        truth = np.zeros(p_yes.shape, bool)
         for q, question in enumerate(subgoal.questions):
             family, slots = sources[question]
-            ps, ys = self.answers.setdefault(LABEL_NAMES.get(family, family), ([], []))
+            label = LABEL_NAMES.get(family, family)
+            ps, ys = self.answers.setdefault(label, ([], []))
             for n, st in enumerate(states):
                 for j, length in enumerate(prefixes):
+                    truth[n, j, q] = answer_question(family, slots, _at(st, 0), _at(st, length), names)
                     ps.append(float(p_yes[n, j, q]))
-                    ys.append(answer_question(family, slots, _at(st, 0), _at(st, length), names))
+                    ys.append(bool(truth[n, j, q]))
+            self.replan_answers.setdefault(label, []).append((p_yes[:, -1, q].copy(), truth[:, -1, q].copy()))
+        return truth
 
 
-def ranking_summary(values: list[np.ndarray], gains: list[np.ndarray]) -> dict[str, Any]:
+def oracle_value(subgoal: Subgoal, truth: np.ndarray) -> np.ndarray:
+    """V* of each candidate: the paper's value (sum over prefixes and questions of W_q * p(desired))
+    with the true answers for p, i.e. what a perfect world model gives. (N,) from (N, P, Q) truths."""
+    return ((truth == subgoal.desired) * subgoal.weights).sum(axis=(1, 2)).astype(float)
+
+
+def within_replan_auc(pairs: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, float | None]:
+    """The ranking AUC among one replan's candidates (the counterfactual-data issue's within-start
+    AUC, on the planner's own candidates): over every (yes, no) pair of candidates of the same
+    replan, how often the yes one gets the higher p(yes) (ties count half); pooled over replans."""
+    wins = total = 0.0
+    mixed = 0
+    for p, y in pairs:
+        pos, neg = p[y], p[~y]
+        if not len(pos) or not len(neg):
+            continue
+        mixed += 1
+        diff = pos[:, None] - neg[None, :]
+        wins += float((diff > 0).sum() + 0.5 * (diff == 0).sum())
+        total += diff.size
+    return {"auc": wins / total if total else None, "mixed_replans": mixed, "pairs": int(total)}
+
+
+def ranking_summary(values: list[np.ndarray], gains: list[np.ndarray],
+                    oracle: list[np.ndarray] | None = None) -> dict[str, Any]:
     """corr(V, true gain) averaged over the replans where both vary, how often V's pick beats the
     average candidate, and the mean true gain of V's pick, of the average candidate and of the
     truly best one (the headroom of choosing among these candidates: a perfect ranker's gain),
-    with the mean within-replan spread (std) of the true gain (how different the candidates are)."""
+    with the mean within-replan spread (std) of the true gain (how different the candidates are).
+
+    With the oracle values V* (``oracle_value``), also: corr(V, V*), the world model's fidelity to
+    its own spec on these candidates; corr(V*, true gain), whether the spec itself orders them like
+    the gain does; how many replans have candidates with different V*; and the true gain of V*'s
+    pick (ties share it): what best-of-N gains with a perfect world model."""
     corr = [float(np.corrcoef(v, g)[0, 1]) for v, g in zip(values, gains) if g.std() > 1e-6 and v.std() > 0]
     picked = [float(g[v.argmax()]) for v, g in zip(values, gains)]
     average = [float(g.mean()) for g in gains]
@@ -307,10 +347,19 @@ def ranking_summary(values: list[np.ndarray], gains: list[np.ndarray]) -> dict[s
     def mean(xs: list[float]) -> float | None:
         return float(np.mean(xs)) if xs else None
 
-    return {"corr_value_true_gain": mean(corr), "value_pick_beats_average": mean(beats),
-            "true_gain_of_value_pick_m": mean(picked), "true_gain_of_average_m": mean(average),
-            "true_gain_of_best_m": mean([float(g.max()) for g in gains]),
-            "true_gain_spread_m": mean([float(g.std()) for g in gains])}
+    out = {"corr_value_true_gain": mean(corr), "value_pick_beats_average": mean(beats),
+           "true_gain_of_value_pick_m": mean(picked), "true_gain_of_average_m": mean(average),
+           "true_gain_of_best_m": mean([float(g.max()) for g in gains]),
+           "true_gain_spread_m": mean([float(g.std()) for g in gains])}
+    if oracle is not None:
+        varies = [k for k, o in enumerate(oracle) if o.std() > 1e-9]
+        out["oracle_value_varies"] = len(varies) / len(oracle) if oracle else None
+        out["corr_value_oracle_value"] = mean([float(np.corrcoef(values[k], oracle[k])[0, 1]) for k in varies
+                                               if values[k].std() > 0])
+        out["corr_oracle_value_true_gain"] = mean([float(np.corrcoef(oracle[k], gains[k])[0, 1]) for k in varies
+                                                   if gains[k].std() > 1e-6])
+        out["true_gain_of_oracle_pick_m"] = mean([float(g[o >= o.max() - 1e-9].mean()) for o, g in zip(oracle, gains)])
+    return out
 
 
 def answer_summary(label: str, p: list[float], y: list[bool]) -> dict[str, float | None]:
@@ -324,7 +373,8 @@ def summarize(tally: Tally, task: str, args: argparse.Namespace) -> dict[str, An
     """The task's report; ``skip`` where not 0 and, for tasks of several subgoals, the ranking per
     subgoal (``per_subgoal``), so LangTable push reports keep their keys."""
     out: dict[str, Any] = {"task": task, "proposer": args.proposer, "replans": len(tally.gains),
-                           "candidates": args.candidates, **ranking_summary(tally.values, tally.gains),
+                           "candidates": args.candidates,
+                           **ranking_summary(tally.values, tally.gains, tally.oracle_values),
                            "seconds": round(tally.seconds, 1)}
     if args.skip:
         out["skip"] = args.skip
@@ -338,17 +388,22 @@ def summarize(tally: Tally, task: str, args: argparse.Namespace) -> dict[str, An
         out["by_step"] = []
         for lo, hi in zip(edges[:-1], edges[1:]):
             keep = [k for k, t in enumerate(tally.steps) if t >= lo and (hi is None or t < hi)]
-            ranking = ranking_summary([tally.values[k] for k in keep], [tally.gains[k] for k in keep])
+            ranking = ranking_summary([tally.values[k] for k in keep], [tally.gains[k] for k in keep],
+                                      [tally.oracle_values[k] for k in keep])
             out["by_step"].append({"steps": f"{lo}-{'' if hi is None else hi - 1}", "replans": len(keep), **ranking})
     if len(tally.subgoals) > 1:
         out["per_subgoal"] = []
         for i, name in enumerate(tally.subgoals):
             keep = [k for k, ph in enumerate(tally.phases) if ph == i]
-            ranking = ranking_summary([tally.values[k] for k in keep], [tally.gains[k] for k in keep])
+            ranking = ranking_summary([tally.values[k] for k in keep], [tally.gains[k] for k in keep],
+                                      [tally.oracle_values[k] for k in keep])
             out["per_subgoal"].append({"subgoal": name, "replans": len(keep), **ranking})
     order = list(LABEL_NAMES.values())  # LangTable's historical order; the rest in spec order
     for label in sorted(tally.answers, key=lambda k: order.index(k) if k in order else len(order)):
         out.update(answer_summary(label, *tally.answers[label]))
+        auc = within_replan_auc(tally.replan_answers[label])
+        out[f"{label}_within_replan_auc"] = auc["auc"]
+        out[f"{label}_mixed_replans"] = auc["mixed_replans"]
     return out
 
 
@@ -402,8 +457,9 @@ def collect(model: SemanticWorldModel, world: str, task: str, seeds: list[int], 
                 tally.values.append(v)
                 tally.gains.append(ep.gains(phase, states))
                 tally.steps.append(ep.t)
-                tally.add_answers(subgoal, np.where(subgoal.desired, p, 1.0 - p), value.prefixes, states,
-                                  sources, ep.names)
+                truth = tally.add_answers(subgoal, np.where(subgoal.desired, p, 1.0 - p), value.prefixes, states,
+                                          sources, ep.names)
+                tally.oracle_values.append(oracle_value(subgoal, truth))
                 if not ep.run(args.execute, trunk_chunk(args, ep, cands, v)):
                     tally.successes.append(bool(ep.info.get("success", False)))  # the episode ran to its end
                     break
@@ -505,10 +561,15 @@ def main() -> None:
         per_task = [rank_task(model, args.world, t, seeds, args) for t in tasks]
     except SwmctlError as e:
         raise SystemExit(f"error: {e}") from None
-    corrs = [r["corr_value_true_gain"] for r in per_task if r["corr_value_true_gain"] is not None]
+    def task_mean(key: str) -> float | None:
+        xs = [r[key] for r in per_task if r.get(key) is not None]
+        return float(np.mean(xs)) if xs else None
+
     n = sum(r["replans"] for r in per_task)
     report = {"model": str(args.model), "seeds": args.seeds, "objective": args.objective or "per subgoal spec", "tasks": per_task,
-              "mean_corr_value_true_gain": float(np.mean(corrs)) if corrs else None,
+              "mean_corr_value_true_gain": task_mean("corr_value_true_gain"),
+              "mean_corr_value_oracle_value": task_mean("corr_value_oracle_value"),
+              "mean_corr_oracle_value_true_gain": task_mean("corr_oracle_value_true_gain"),
               "value_pick_beats_average": sum(r["value_pick_beats_average"] * r["replans"] for r in per_task
                                               if r["replans"]) / n if n else None}
     text = json.dumps(report, indent=2)

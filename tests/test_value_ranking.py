@@ -113,6 +113,35 @@ def test_ranking_summary_on_known_numbers() -> None:
     assert VR.ranking_summary([], [])["true_gain_of_best_m"] is None
 
 
+def test_oracle_value_and_within_replan_auc_on_known_numbers() -> None:
+    """V* is the spec's value with true answers; corr(V, V*) measures the model against its own
+    spec, corr(V*, gain) the spec against the gain; the AUC pools (yes, no) pairs of one replan."""
+    from swmctl.planning.spec import Subgoal, Term
+
+    goal = Subgoal("g", (Term("touching?", True, 0.8, True), Term("apart?", False, 0.2, False)), 0.9)
+    truth = np.array([[[True, False], [True, False]],     # both desired after both prefixes: 2 x (0.8 + 0.2)
+                      [[False, False], [True, True]],     # 0.2 + 0.8
+                      [[False, True], [False, True]]])    # nothing desired
+    assert VR.oracle_value(goal, truth) == pytest.approx([2.0, 1.0, 0.0])
+    # replan 1: the yes candidate above both no's (2 wins); replan 2: a tie and a loss; replan 3: all no
+    pairs = [(np.array([0.9, 0.1, 0.2]), np.array([True, False, False])),
+             (np.array([0.3, 0.3, 0.5]), np.array([True, False, False])),
+             (np.array([0.3, 0.4]), np.array([False, False]))]
+    auc = VR.within_replan_auc(pairs)
+    assert auc == {"auc": pytest.approx((2 + 0.5 + 0) / 4), "mixed_replans": 2, "pairs": 4}
+    assert VR.within_replan_auc(pairs[2:])["auc"] is None
+    values = [np.array([0.0, 1.0, 2.0]), np.array([1.0, 2.0, 3.0])]
+    gains = [np.array([0.03, 0.02, 0.01]), np.array([0.0, 0.01, 0.02])]
+    oracle = [np.array([2.0, 2.0, 0.0]), np.array([1.0, 1.0, 1.0])]  # the second replan's V* is flat
+    out = VR.ranking_summary(values, gains, oracle)
+    assert out["oracle_value_varies"] == pytest.approx(0.5)
+    assert out["corr_value_oracle_value"] == pytest.approx(np.corrcoef([0, 1, 2], [2, 2, 0])[0, 1])
+    assert out["corr_oracle_value_true_gain"] == pytest.approx(np.corrcoef([2, 2, 0], [0.03, 0.02, 0.01])[0, 1])
+    # V*'s pick: the tied best of replan 1 share (0.03 + 0.02) / 2; replan 2 all tie: the mean 0.01
+    assert out["true_gain_of_oracle_pick_m"] == pytest.approx((0.025 + 0.01) / 2)
+    assert "corr_value_oracle_value" not in VR.ranking_summary(values, gains)
+
+
 def test_follow_pick_runs_the_episode_on_the_values_pick_and_reports_step_windows() -> None:
     """--follow pick: the trunk executes V's pick, so a value that prefers the candidate pushing
     hardest drives the trunk differently from the proposer's own chunk; by_step splits the replans."""
