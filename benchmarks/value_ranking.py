@@ -359,6 +359,12 @@ def ranking_summary(values: list[np.ndarray], gains: list[np.ndarray],
         out["corr_oracle_value_true_gain"] = mean([float(np.corrcoef(oracle[k], gains[k])[0, 1]) for k in varies
                                                    if gains[k].std() > 1e-6])
         out["true_gain_of_oracle_pick_m"] = mean([float(g[o >= o.max() - 1e-9].mean()) for o, g in zip(oracle, gains)])
+        # where the spec cannot tell the candidates apart (no candidate makes an answer come true),
+        # V's order is the model's graded guess below the thresholds: is that guess the gain's order?
+        for name, keep in (("varies", set(varies)), ("flat", set(range(len(oracle))) - set(varies))):
+            out[f"corr_value_true_gain_where_oracle_{name}"] = mean(
+                [float(np.corrcoef(values[k], gains[k])[0, 1]) for k in sorted(keep)
+                 if gains[k].std() > 1e-6 and values[k].std() > 0])
     return out
 
 
