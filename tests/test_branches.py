@@ -175,6 +175,65 @@ def test_branch_rows_path_targets_follow_the_branch_states(branch_saqa):
         assert np.allclose(robot.numpy(), pos[1:row.horizon + 1, -1])
 
 
+def test_graded_outcomes_follow_the_metric_branch_states(branch_saqa):
+    """The graded outcome of a branch row orders rows like the metric quantity behind its family
+    (distance change, final distance, displacement; sign flipped for negated questions), and is
+    NaN on trunk rows and on families without one."""
+    from swmctl.model.actions import ActionStats
+    from swmctl.model.batching import GRADED_FAMILIES, GroupedBatcher
+    from swmctl.model.tokenizer import build_tokenizer
+
+    ds = SaqaDataset(branch_saqa / "s", "all")
+    store = TrajectoryStore(branch_saqa / "c")
+    table = pq.read_table(branch_saqa / "s" / "saqa.parquet", columns=["obj_a", "obj_b", "negated"]).to_pydict()
+    batcher = GroupedBatcher(ds, build_tokenizer(ds.table["question"].to_pylist()),
+                             ActionStats.from_bounds(-0.03, 0.03, dim=2), (90, 160), max_actions=16,
+                             images=1, questions_per_image=1, seed=0)
+    fams = np.array([ds.family_names[c] for c in ds.family_codes])
+    graded_rows = np.flatnonzero((ds.branch_ids >= 0) & np.isin(fams, list(GRADED_FAMILIES)))
+    got: dict[str, list[tuple[float, float]]] = {}
+    for r in np.random.default_rng(2).choice(graded_rows, 150, replace=False):
+        row = ds[int(r)]
+        fam = fams[r]
+        br = store.branches(row.seed)
+        blocks, peg = br.states["block_xy"][row.branch], br.states["peg_xy"][row.branch]
+        a, b = int(table["obj_a"][r]), int(table["obj_b"][r])
+        pa = blocks[:, a]
+        pb = peg if fam.startswith("peg_") else blocks[:, b]
+        h = row.horizon
+        kind = GRADED_FAMILIES[fam]
+        metric = {"closer": np.linalg.norm(pa[0] - pb[0]) - np.linalg.norm(pa[h] - pb[h]),
+                  "near": -np.linalg.norm(pa[h] - pb[h]), "moved": np.linalg.norm(pa[h] - pa[0])}[kind]
+        g = float(batcher.make_batch([np.array([r])]).graded[0])
+        got.setdefault(kind, []).append((-g if table["negated"][r] else g, float(metric)))
+    assert set(got) == {"closer", "near", "moved"}
+    for kind, pairs in got.items():
+        g, m = np.array(pairs).T
+        assert len(g) >= 10 and np.corrcoef(g, m)[0, 1] > 0.95, kind
+    trunk = np.flatnonzero(ds.branch_ids < 0)[:5]
+    other = np.flatnonzero((ds.branch_ids >= 0) & ~np.isin(fams, list(GRADED_FAMILIES)))[:5]
+    for r in [*trunk, *other]:
+        assert np.isnan(float(batcher.make_batch([np.array([r])]).graded[0]))
+
+
+def test_graded_rank_loss_known_numbers():
+    from swmctl.model.swm import graded_rank_loss
+
+    logits = torch.tensor([[0.0, 1.0], [0.0, 0.5], [0.0, 2.0], [0.0, 0.0], [0.0, 3.0]])
+    labels = torch.tensor([0, 0, 1, 0, 0])
+    groups = torch.tensor([7, 7, 7, 7, -1])
+    graded = torch.tensor([0.10, 0.05, 0.30, 0.09, 0.50])
+    # same answer and outcome apart by > 0.02: (row 0 over row 1) and (row 3 over row 1); row 0 vs 3
+    # differ by 0.01 only; row 2 answers yes (the other loss's pairs); row 4 is a trunk row
+    want = (torch.nn.functional.softplus(torch.tensor(-0.5)) + torch.nn.functional.softplus(torch.tensor(0.5))) / 2
+    assert torch.isclose(graded_rank_loss(logits, labels, groups, graded, 0.02), want)
+    assert graded_rank_loss(logits, labels, groups, torch.full((5,), float("nan")), 0.02) == 0
+    assert graded_rank_loss(logits, labels, groups, graded, 1.0) == 0  # no pair that far apart
+    better = logits.clone()
+    better[3, 1] = 1.0  # the row further towards yes now has the higher logit
+    assert graded_rank_loss(better, labels, groups, graded, 0.02) < graded_rank_loss(logits, labels, groups, graded, 0.02)
+
+
 def test_branch_rows_come_in_groups_of_one_start_and_question(branch_saqa):
     ds = SaqaDataset(branch_saqa / "s", "all")
     sel = np.flatnonzero(ds.groups >= 0)

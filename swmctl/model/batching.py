@@ -63,6 +63,9 @@ class Batch:
     # Rows with the same non-negative id ask one question about one start frame after different
     # counterfactual branches (the pairs of the ranking loss and metrics); -1 elsewhere.
     pair_group: torch.Tensor | None = None  # (Q,)
+    # How far towards "yes" each branch row's true outcome lies, for the graded ranking loss
+    # (``graded_outcome``): comparable within one pair group; NaN where the family has none.
+    graded: torch.Tensor | None = None  # (Q,)
 
     def to(self, device: torch.device | str) -> "Batch":
         """The batch with its tensors on ``device`` (the network's, e.g. a GPU under accelerate)."""
@@ -75,6 +78,33 @@ def start_frame_keys(ds: SaqaDataset) -> np.ndarray:
     """One int64 per row naming its start frame (collection, seed, start): rows with equal keys
     ask about the same image."""
     return (ds.collections.astype(np.int64) << 40) | (ds.seeds.astype(np.int64) << 16) | ds.starts.astype(np.int64)
+
+
+# The continuous quantity behind a thresholded family's answer (higher = further towards "yes"):
+# "closer" = the pair's distance shrank by this much, "near" = minus the pair's distance after
+# the actions, "moved" = the first object's displacement. LangTable only: there every object
+# lies on the table plane, so image distances order outcomes like metric ones (OGBench's cubes
+# are lifted, and one above another looks near in the image).
+GRADED_FAMILIES = {"blocks_closer": "closer", "peg_closer_to_block": "closer", "block_touching_block": "near",
+                   "peg_touching_block": "near", "block_moved": "moved"}
+
+
+def graded_outcome(kind: str, now: np.ndarray, future: np.ndarray, aspect: float) -> float:
+    """The graded quantity of ``kind`` for the first two roles' image positions (rows of
+    ``now`` / ``future``, (row, col) in [-1, 1]); ``aspect`` = width / height of the image, so
+    that a distance counts rows and columns alike (in half image heights)."""
+    scale = np.array([1.0, aspect], np.float32)
+
+    def d(a: np.ndarray, b: np.ndarray) -> float:
+        return float(np.linalg.norm((a - b) * scale))
+
+    if kind == "closer":
+        return d(now[0], now[1]) - d(future[0], future[1])
+    if kind == "near":
+        return -d(future[0], future[1])
+    if kind == "moved":
+        return d(future[0], now[0])
+    raise ValueError(f"unknown graded kind {kind!r}")
 
 
 class EpisodeCache:
@@ -135,6 +165,8 @@ class GroupedBatcher:
         self.group_p = gw / gw.sum()
         self._mentions: dict[tuple[str, tuple[str, ...]], list[int]] = {}
         self._questions = ds.table["question"]
+        self._negated = ds.negated
+        self._aspect = float(image_size[1]) / float(image_size[0])
         self.branch_group_prob = float(branch_group_prob)
         self._index_question_groups(key, w)
 
@@ -203,6 +235,7 @@ class GroupedBatcher:
         must share their collection, seed and start)."""
         ds = self.ds
         imgs, idx, questions, acts, labels, fams, hs, tn, tf, tm, pg = [], [], [], [], [], [], [], [], [], [], []
+        graded: list[float] = []
         paths: list[np.ndarray] = []  # (h, R + 1, 2) per row
         for b, rows in enumerate(groups):
             r0 = rows[0]
@@ -241,6 +274,7 @@ class GroupedBatcher:
                     now[k], fut[k], mask[k] = pos[start, j], fpos[j], True
                     cols[k] = j
                 now[-1], fut[-1], mask[-1] = pos[start, -1], fpos[-1], True
+                graded.append(self._graded(fams[-1], grp, objs, now, fut, int(r)))
                 paths.append(steps[:, cols])
                 tn.append(now)
                 tf.append(fut)
@@ -262,4 +296,22 @@ class GroupedBatcher:
             actions=actions, action_mask=torch.from_numpy(amask), labels=torch.tensor(labels, dtype=torch.long),
             families=fams, questions=questions, horizons=torch.tensor(hs), target_now=torch.from_numpy(np.stack(tn)),
             target_future=torch.from_numpy(np.stack(tf)), target_mask=torch.from_numpy(np.stack(tm)),
-            pair_group=torch.tensor(pg, dtype=torch.long), target_path=torch.from_numpy(path))
+            pair_group=torch.tensor(pg, dtype=torch.long), target_path=torch.from_numpy(path),
+            graded=torch.tensor(graded, dtype=torch.float32))
+
+    def _graded(self, family: str, group: int, objs: list[int], now: np.ndarray, fut: np.ndarray, row: int) -> float:
+        """``graded_outcome`` of a branch row (its sign flipped for a negated question); NaN for
+        trunk rows and families without one. The peg families' second role is the robot (the
+        last target row), whichever order the question names them in."""
+        kind = GRADED_FAMILIES.get(family)
+        if kind is None or group < 0:
+            return float("nan")
+        if family.startswith("peg_"):
+            k = next((i for i, o in enumerate(objs) if o != ROBOT), None)
+            if k is None:
+                return float("nan")
+            now, fut = now[[k, -1]], fut[[k, -1]]
+        elif len(objs) < (1 if kind == "moved" else 2):
+            return float("nan")
+        value = graded_outcome(kind, now, fut, self._aspect)
+        return -value if self._negated[row] else value

@@ -61,6 +61,30 @@ def pairwise_rank_loss(logits: torch.Tensor, labels: torch.Tensor, pair_group: t
     return F.softplus(-(z[:, None] - z[None, :]))[pairs].mean()
 
 
+def graded_rank_loss(logits: torch.Tensor, labels: torch.Tensor, pair_group: torch.Tensor | None,
+                     graded: torch.Tensor | None, margin: float) -> torch.Tensor:
+    """Logistic ranking loss over pairs of branch rows of one group with the SAME answer whose
+    graded outcomes differ by more than ``margin`` (``batching.graded_outcome``): the branch
+    further towards "yes" should get the higher logit, softplus(-(z_far - z_near)).
+
+    Why: a planner's candidates usually all answer "no" (no sampled chunk brings the blocks 4 cm
+    closer), and then V orders them by the model's answers below the threshold, an order that
+    cross-entropy and the (yes, no) pair loss never train (docs/world-model.md). Pairs of
+    different answers are the other loss's."""
+    if pair_group is None or graded is None:
+        return logits.new_zeros(())
+    z = logits[:, 1] - logits[:, 0]
+    g = pair_group.to(logits.device)
+    s = graded.to(logits.device)
+    y = labels.to(logits.device)
+    ok = (g >= 0) & torch.isfinite(s)
+    diff = torch.nan_to_num(s[:, None] - s[None, :], nan=0.0)
+    pairs = (g[:, None] == g[None, :]) & ok[:, None] & ok[None, :] & (y[:, None] == y[None, :]) & (diff > margin)
+    if not bool(pairs.any()):
+        return logits.new_zeros(())
+    return F.softplus(-(z[:, None] - z[None, :]))[pairs].mean()
+
+
 class SemanticWorldModel:
     def __init__(self, network: EmbeddedSWM | PaliGemmaSWM, tokenizer: Any, action_stats: ActionStats, world: str,
                  source_image_size: tuple[int, int], base_model: str | None = None):
@@ -168,9 +192,12 @@ class SemanticWorldModel:
     # -- the model ------------------------------------------------------------------------------
     def loss(self, batch: Batch, aux_weight: float = 1.0,
              network: torch.nn.Module | None = None, rank_weight: float = 0.0,
-             path_weight: float = 0.0) -> tuple[torch.Tensor, dict[str, float]]:
+             path_weight: float = 0.0, graded_rank_weight: float = 0.0,
+             graded_rank_margin: float = 0.02) -> tuple[torch.Tensor, dict[str, float]]:
         """Cross-entropy on the answer + ``aux_weight`` x the attention position loss
         + ``rank_weight`` x a pairwise ranking loss between branches of one start and question
+        + ``graded_rank_weight`` x the same among branches of one answer, ordered by their graded
+        outcomes (``graded_rank_loss``)
         + ``path_weight`` x the squared error of the positions predicted after every action (the
         network's ``object_path``, where it has a path head).
 
@@ -190,13 +217,16 @@ class SemanticWorldModel:
             aux = ce.new_zeros(())
         acc = (out["logits"].argmax(-1) == batch.labels).float().mean()
         rank = pairwise_rank_loss(out["logits"], batch.labels, batch.pair_group) if rank_weight else ce.new_zeros(())
+        graded = (graded_rank_loss(out["logits"], batch.labels, batch.pair_group, batch.graded, graded_rank_margin)
+                  if graded_rank_weight else ce.new_zeros(()))
         path = ce.new_zeros(())
         if path_weight and "object_path" in out and batch.target_path is not None:
             valid = (batch.action_mask[:, :, None] & batch.target_mask[:, None, :])[..., None].to(ce.dtype)
             err = ((out["object_path"] - batch.target_path) ** 2 * valid).sum()
             path = err / (valid.sum() * 2).clamp(min=1.0)
-        total = ce + aux_weight * aux + rank_weight * rank + path_weight * path
-        return total, {"ce": ce.item(), "aux": aux.item(), "rank": rank.item(), "path": path.item(), "acc": acc.item()}
+        total = ce + aux_weight * aux + rank_weight * rank + path_weight * path + graded_rank_weight * graded
+        return total, {"ce": ce.item(), "aux": aux.item(), "rank": rank.item(), "graded": graded.item(),
+                       "path": path.item(), "acc": acc.item()}
 
     @property
     def device(self) -> torch.device:

@@ -55,6 +55,11 @@ class TrainConfig:
     questions_per_image: int = 16
     aux_weight: float = 1.0  # attention position supervision (training-time aid)
     rank_weight: float = 1.0  # pairwise ranking loss between branches of one start and question
+    # The same among branches with one answer, ordered by how far their outcome lies towards "yes"
+    # (LangTable's closer / touching / moved families; swmctl.model.swm.graded_rank_loss), and the
+    # smallest difference of that outcome that makes a pair (half image heights; 1 cm ~ 0.04).
+    graded_rank_weight: float = 0.0
+    graded_rank_margin: float = 0.02
     # Squared error of every object's position after each action (needs model: {path_head: true}).
     path_weight: float = 0.0
     branch_group_prob: float = 0.5  # share of a batch's frames drawn as whole branch question groups
@@ -213,7 +218,8 @@ def train(saqa_dir: str | os.PathLike, out_dir: str | os.PathLike, cfg: TrainCon
             group["lr"] = lr
         with acc.autocast():
             loss, m = model.loss(batch, cfg.aux_weight, network=network, rank_weight=cfg.rank_weight,
-                                 path_weight=cfg.path_weight)
+                                 path_weight=cfg.path_weight, graded_rank_weight=cfg.graded_rank_weight,
+                                 graded_rank_margin=cfg.graded_rank_margin)
         acc.backward(loss)
         if cfg.grad_clip:
             acc.clip_grad_norm_(network.parameters(), cfg.grad_clip)
@@ -342,7 +348,8 @@ def check_train_numbers(cfg: TrainConfig) -> None:
     validate.seed("seed", cfg.seed)
     for name in ("warmup_steps", "threads"):
         validate.count(name, getattr(cfg, name), minimum=0)
-    for name in ("weight_decay", "aux_weight", "path_weight", "grad_clip"):
+    for name in ("weight_decay", "aux_weight", "path_weight", "grad_clip", "rank_weight", "graded_rank_weight",
+                 "graded_rank_margin"):
         validate.number(name, getattr(cfg, name), lo=0)
     validate.positive("checkpoint_minutes", cfg.checkpoint_minutes)
     validate.positive("first_checkpoint_minutes", cfg.first_checkpoint_minutes)

@@ -33,6 +33,7 @@ from swmctl.errors import SwmctlError
 SPLIT_ALIASES = {"ood": ("ood_test",), "all": SPLITS}
 _COLUMNS = ("collection", "seed", "start", "horizon", "family", "template", "question", "answer", "split", "ood")
 _BRANCH_COLUMNS = ("branch", "branch_kind", "group")  # format version 2
+_OPTIONAL_COLUMNS = ("negated",)  # read where present (the graded ranking loss needs the polarity)
 
 
 @dataclass(frozen=True)
@@ -89,7 +90,7 @@ class SaqaDataset:
             # Filter while reading (row group by row group) so the other splits never sit in memory.
             flt = None if set(want) == set(SPLITS) else pc.is_in(pc.field("split"), value_set=pa.array(list(want)))
             names = set(pq.ParquetFile(ppath, memory_map=True).schema_arrow.names)
-            cols = list(_COLUMNS) + [c for c in _BRANCH_COLUMNS if c in names]
+            cols = list(_COLUMNS) + [c for c in (*_BRANCH_COLUMNS, *_OPTIONAL_COLUMNS) if c in names]
             table = pq.read_table(ppath, columns=cols, memory_map=True, filters=flt,
                                   read_dictionary=["family", "question", "split", "branch_kind"])
         except (OSError, pa.ArrowException) as e:
@@ -107,6 +108,8 @@ class SaqaDataset:
         else:
             self._kind_names, self._kind_codes = [""], np.zeros(n, np.int32)
         self._answer = self.table["answer"].to_numpy(zero_copy_only=False)
+        self._negated = (self.table["negated"].to_numpy(zero_copy_only=False).astype(bool)
+                         if "negated" in self.table.column_names else np.zeros(n, bool))
         fam = self.table["family"].combine_chunks() if self.table.num_rows else None
         # Family as small integer codes into a list of names (cheap per-row access and weighting).
         if fam is not None and isinstance(fam, pa.DictionaryArray):
@@ -140,6 +143,11 @@ class SaqaDataset:
     @property
     def starts(self) -> np.ndarray:
         return self._cols["start"]
+
+    @property
+    def negated(self) -> np.ndarray:
+        """Per-row polarity of the question's template (True: the answer is NOT the predicate)."""
+        return self._negated
 
     @property
     def branch_ids(self) -> np.ndarray:
