@@ -51,6 +51,9 @@ def parser() -> argparse.ArgumentParser:
     add("--planner", default="gradient", choices=("gradient", "mppi"), help="the SWM column's planner")
     add("--proposals", type=int, default=1, help="base-policy samples per plan of the SWM column")
     add("--set", action="append", default=[], help="SWM planner setting key=value (default: the paper's)")
+    add("--objective", choices=("logprob", "prob"), default=None,
+        help="the SWM column's planning value (default: each subgoal's spec, logprob unless it says prob; "
+             "prob measured better for gradient over a base policy)")
     add("--idql-set", action="append", default=[], help="IDQL setting (samples=N)")
     add("--avd-set", action="append", default=[], help="AVD planner setting key=value")
     add("--avd-proposals", type=int, default=16, help="base-policy samples per AVD plan")
@@ -95,7 +98,7 @@ def config_from_args(args: argparse.Namespace) -> TableConfig:
         demos=tuple(parse_seed_spec(args.demos)), suboptimal=tuple(parse_seed_spec(args.suboptimal)),
         collect_max_steps=args.collect_max_steps, eval_max_steps=args.eval_max_steps, policy_train=train["policy"],
         idql_train=train["idql"], avd_train=train["avd"], planner=args.planner,
-        planner_overrides=parse_settings(args.set), proposals=args.proposals,
+        planner_overrides=parse_settings(args.set), proposals=args.proposals, objective=args.objective,
         idql_settings=parse_settings(args.idql_set), avd_settings=parse_settings(args.avd_set),
         avd_proposals=args.avd_proposals,
         avd_runs={w: p for w, p in (("langtable", args.avd_langtable), ("ogbench", args.avd_ogbench)) if p},

@@ -289,8 +289,9 @@ def eval_cmd(
                                             "starts). Default: 8 for gradient with one base policy, else 1."),
     objective: Optional[str] = typer.Option(None, help="Planning value for every subgoal: logprob (sum of weight x log "
                                             "p(desired): it still ranks candidates when none makes an answer likely "
-                                            "yet) | prob (the paper's sum of weight x p). Default: each subgoal's "
-                                            "spec, logprob unless it says 'objective: prob' (OGBench placing)."),
+                                            "yet) | prob (the paper's sum of weight x p). Default: prob for "
+                                            "gradient over one base policy (measured better on the push table), "
+                                            "else each subgoal's spec, logprob unless it says 'objective: prob'."),
     max_steps: Optional[int] = typer.Option(None, help="Episode length (default: LangTable 120, OGBench 200)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     json_out: bool = typer.Option(False, "--json", help="Print the aggregate as JSON."),

@@ -109,6 +109,9 @@ def test_ask_plan_and_eval_run_without_model_or_policy(fake_root, tmp_path):
     # with a base policy proposing, the default planner is gradient ascent from the best of 8 samples
     assert info["planner"] == "gradient" and info["proposals"] == 8
     assert "planner: gradient from the best of 8 base-policy samples (the default" in r.stderr
+    # ... maximising the paper's objective, as measured best there; --objective logprob keeps the log
+    # (an evaluation's identity leaves "prob" out: runs from before the field planned with it)
+    assert info.get("objective", "prob") == "prob" and "objective: prob (the default for gradient" in r.stderr
 
 
 def test_collect_has_a_default_out_and_policy(tmp_path):
@@ -134,6 +137,17 @@ def test_the_shipped_models_fit_and_load():
 
     for folder in sorted(PACKAGE_ROOT.glob("policy_*")):
         assert DiffusionPolicy.load(folder).config.task == folder.name[len("policy_"):]
+
+
+def test_default_objective_is_the_papers_for_gradient_over_one_policy_unless_told():
+    from swmctl.planning.commands import default_objective
+
+    assert default_objective("gradient", 1, None, spec_sets_objective=False) == "prob"
+    assert default_objective("gradient", 1, "logprob", spec_sets_objective=False) == "logprob"  # --objective wins
+    assert default_objective("gradient", 1, None, spec_sets_objective=True) is None  # the spec chooses per subgoal
+    assert default_objective("mppi", 1, None, spec_sets_objective=False) is None  # MPPI keeps the spec's (logprob)
+    assert default_objective("gradient", 0, None, spec_sets_objective=False) is None
+    assert default_objective("gradient", 2, None, spec_sets_objective=False) is None  # one policy per subgoal
 
 
 def test_default_planning_is_best_of_8_gradient_with_one_policy_else_mppi():

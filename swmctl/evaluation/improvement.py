@@ -140,6 +140,7 @@ class TableConfig:
     planner: str = "gradient"  # the SWM column's planner
     planner_overrides: dict[str, Any] = field(default_factory=dict)
     proposals: int = 1
+    objective: str | None = None  # the SWM column's planning value (None: each subgoal's spec, as --objective)
     idql_settings: dict[str, Any] = field(default_factory=dict)
     avd_settings: dict[str, Any] = field(default_factory=dict)
     avd_proposals: int = 16
@@ -156,6 +157,9 @@ class TableConfig:
                 raise SwmctlError(f"{name}: unknown {', '.join(bad)}; choose from {', '.join(known)}")
         if self.planner not in ("gradient", "mppi"):
             raise SwmctlError(f"--planner must be gradient or mppi, got {self.planner!r}")
+        from swmctl.planning.spec import check_objective
+
+        check_objective(self.objective)
         for name in ("proposals", "avd_proposals", "workers"):
             if getattr(self, name) < 1:
                 raise SwmctlError(f"--{name.replace('_', '-')} must be >= 1")
@@ -350,7 +354,7 @@ class Plan:
             kw.update(planner=None, planner_settings={})
         elif column == "swm":
             kw.update(planner=self.cfg.planner, planner_settings=planner_settings_for(self.cfg, row.world),
-                      proposals=self.cfg.proposals)
+                      proposals=self.cfg.proposals, objective=self.cfg.objective)
         else:  # avd
             avd_cell, avd_run = self.avd(row.world)
             deps += [avd_cell] if avd_cell else []
@@ -498,7 +502,8 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
     return {
         "seeds": format_seed_spec(list(cfg.seeds)), "episodes_per_cell": len(cfg.seeds), "interval": "wilson 95%",
         "columns": list(cfg.columns), "models": {w: plan.models.get(w) for w in worlds},
-        "swm_planner": {"name": cfg.planner, "proposals": cfg.proposals, "overrides": cfg.planner_overrides,
+        "swm_planner": {"name": cfg.planner, "proposals": cfg.proposals, "objective": cfg.objective or "per subgoal spec",
+                        "overrides": cfg.planner_overrides,
                         "settings": {w: vars(get_planner(cfg.planner, **planner_settings_for(cfg, w)))
                                      for w in worlds}},
         "idql": {"settings": cfg.idql_settings, "train": cfg.idql_train},
@@ -534,7 +539,8 @@ def table_markdown(t: dict[str, Any]) -> str:
                                                   f"[{a['ci95'][0]:.0f}, {a['ci95'][1]:.0f}]" for c, a in avg.items())]
         lines.append("")
     p = t["swm_planner"]
-    lines += [f"SWM planner: {p['name']}, {p['proposals']} proposal(s); " + "; ".join(
+    objective = f", objective {p['objective']}" if p.get("objective") not in (None, "per subgoal spec") else ""
+    lines += [f"SWM planner: {p['name']}, {p['proposals']} proposal(s){objective}; " + "; ".join(
         f"{w}: " + ", ".join(f"{k}={v}" for k, v in s.items()) for w, s in p["settings"].items()),
         f"Cells: {', '.join(f'{n} {s}' for s, n in t['cells'].items())}; work time {t['work_s'] / 3600:.2f} h.", ""]
     return "\n".join(lines)

@@ -115,9 +115,26 @@ AUTO_PLANNER = "auto"
 # over a base policy (docs/base-policy.md: 30% against MPPI's 16% and the base's 28% on
 # push_red_moon_to_blue_cube; 10% against 6% over the weaker base before it). With the world model
 # fine-tuned on base-policy branches (the shipped one) it lifts the five push bases from 18.4% to
-# 42.8% on average (docs/world-model.md).
+# 42.8% on average (docs/world-model.md), and with the paper's objective (default_objective) to 48.8%.
 # The paper's setting is the same with 1 proposal.
 DEFAULT_POLICY_PROPOSALS = 8
+
+
+# With one base policy proposing and gradient ascent refining, the paper's objective (sum of W p)
+# beat the log one on the five push rows: 122/250 = 48.8% [42.7, 55.0] against 107/250 = 42.8%,
+# same bases, seeds and model (55 episodes won by prob only, 40 by logprob only; McNemar p ~ 0.12).
+# The log objective stays the default elsewhere: MPPI without a policy needs it (docs/planning.md).
+POLICY_GRADIENT_OBJECTIVE = "prob"
+
+
+def default_objective(planner: str | None, n_policies: int, objective: str | None,
+                      spec_sets_objective: bool) -> str | None:
+    """What an omitted ``--objective`` means: the paper's sum of W p when gradient ascent refines
+    one base policy's samples, unless the task spec chooses per subgoal; else None (each
+    subgoal's spec, logprob unless it says otherwise). A given ``--objective`` always wins."""
+    if objective is None and planner == "gradient" and n_policies == 1 and not spec_sets_objective:
+        return POLICY_GRADIENT_OBJECTIVE
+    return objective
 
 
 def default_planning(planner: str | None, proposals: int | None, n_policies: int) -> tuple[str | None, int]:
@@ -173,6 +190,14 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
     policy = resolved[0] if len(resolved) == 1 else None
     subgoal_policies = tuple(str(p) for p in resolved) if len(resolved) > 1 else ()
     world = _world_of(ckpt, resolved[0] if resolved else None)
+    if planner == "gradient" and n_policies == 1 and objective is None:
+        from swmctl.planning.spec import load_task_spec
+
+        spec_sets = any(g.objective for g in load_task_spec(world, task).subgoals)
+        objective = default_objective(planner, n_policies, objective, spec_sets)
+        if objective is not None:
+            note = f"objective: {objective} (the default for gradient over a base policy; --objective logprob chooses)"
+            chosen_note = note if chosen_note is None else f"{chosen_note}\n{note}"
     name = None if planner in (None, "none") else planner
     out = Path(out) if out is not None else Path("eval") / f"{task}{'_ood' if ood else ''}_{name or 'policy'}"
     if avd is not None and name != "avd":
@@ -210,7 +235,7 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
     t0 = time.perf_counter()
     with FolderLock(out), bar:  # the lock first: a refusal prints one line, no progress bar
         if chosen_note:
-            bar.console.print(chosen_note, highlight=False)
+            bar.console.print(chosen_note, highlight=False, soft_wrap=True)  # one line per choice, unwrapped
         tid = bar.add_task("eval", total=len(seed_list), info="")
 
         def on_episode(rec: dict[str, Any], done: int, total: int) -> None:
