@@ -115,14 +115,15 @@ AUTO_PLANNER = "auto"
 # over a base policy (docs/base-policy.md: 30% against MPPI's 16% and the base's 28% on
 # push_red_moon_to_blue_cube; 10% against 6% over the weaker base before it). With the world model
 # fine-tuned on base-policy branches (the shipped one) it lifts the five push bases from 18.4% to
-# 42.8% on average (docs/world-model.md), and with the paper's objective (default_objective) to 48.8%.
+# 42.8% on average (docs/world-model.md), and with the paper's objective (default_objective) to 48.8%;
+# the model shipped after it (the graded ranking loss) to 57.2%.
 # The paper's setting is the same with 1 proposal.
 DEFAULT_POLICY_PROPOSALS = 8
 
 
 # With one base policy proposing and gradient ascent refining, the paper's objective (sum of W p)
 # beat the log one on the five push rows: 122/250 = 48.8% [42.7, 55.0] against 107/250 = 42.8%,
-# same bases, seeds and model (55 episodes won by prob only, 40 by logprob only; McNemar p ~ 0.12).
+# same bases, seeds and model (55 episodes won by prob only, 40 by logprob only; exact McNemar p = 0.15).
 # The log objective stays the default elsewhere: MPPI without a policy needs it (docs/planning.md).
 POLICY_GRADIENT_OBJECTIVE = "prob"
 
