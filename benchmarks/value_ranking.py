@@ -47,7 +47,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 import numpy as np
 import torch
@@ -304,6 +304,12 @@ class Tally:
             self.replan_answers.setdefault(label, []).append((p_yes[:, -1, q].copy(), truth[:, -1, q].copy()))
         return truth
 
+    def ranking(self, keep: Iterable[int]) -> dict[str, Any]:
+        """``ranking_summary`` of the replans ``keep`` (indices into the per-replan lists)."""
+        keep = list(keep)
+        return ranking_summary([self.values[k] for k in keep], [self.gains[k] for k in keep],
+                               [self.oracle_values[k] for k in keep])
+
 
 def oracle_value(subgoal: Subgoal, truth: np.ndarray) -> np.ndarray:
     """V* of each candidate: the paper's value (sum over prefixes and questions of W_q * p(desired))
@@ -339,7 +345,9 @@ def ranking_summary(values: list[np.ndarray], gains: list[np.ndarray],
     its own spec on these candidates; corr(V*, true gain), whether the spec itself orders them like
     the gain does; how many replans have candidates with different V*; and the true gain of V*'s
     pick (ties share it): what best-of-N gains with a perfect world model."""
-    corr = [float(np.corrcoef(v, g)[0, 1]) for v, g in zip(values, gains) if g.std() > 1e-6 and v.std() > 0]
+    n = len(values)
+    v_var = [v.std() > 0 for v in values]
+    g_var = [g.std() > 1e-6 for g in gains]
     picked = [float(g[v.argmax()]) for v, g in zip(values, gains)]
     average = [float(g.mean()) for g in gains]
     beats = [p > a + 1e-9 for p, a in zip(picked, average)]
@@ -347,24 +355,25 @@ def ranking_summary(values: list[np.ndarray], gains: list[np.ndarray],
     def mean(xs: list[float]) -> float | None:
         return float(np.mean(xs)) if xs else None
 
-    out = {"corr_value_true_gain": mean(corr), "value_pick_beats_average": mean(beats),
+    def corr_over(a: list[np.ndarray], b: list[np.ndarray], keep: list[int]) -> float | None:
+        return mean([float(np.corrcoef(a[k], b[k])[0, 1]) for k in keep])
+
+    both = [k for k in range(n) if v_var[k] and g_var[k]]
+    out = {"corr_value_true_gain": corr_over(values, gains, both), "value_pick_beats_average": mean(beats),
            "true_gain_of_value_pick_m": mean(picked), "true_gain_of_average_m": mean(average),
            "true_gain_of_best_m": mean([float(g.max()) for g in gains]),
            "true_gain_spread_m": mean([float(g.std()) for g in gains])}
     if oracle is not None:
-        varies = [k for k, o in enumerate(oracle) if o.std() > 1e-9]
-        out["oracle_value_varies"] = len(varies) / len(oracle) if oracle else None
-        out["corr_value_oracle_value"] = mean([float(np.corrcoef(values[k], oracle[k])[0, 1]) for k in varies
-                                               if values[k].std() > 0])
-        out["corr_oracle_value_true_gain"] = mean([float(np.corrcoef(oracle[k], gains[k])[0, 1]) for k in varies
-                                                   if gains[k].std() > 1e-6])
+        o_var = [o.std() > 1e-9 for o in oracle]
+        out["oracle_value_varies"] = mean([float(x) for x in o_var])
+        out["corr_value_oracle_value"] = corr_over(values, oracle, [k for k in range(n) if o_var[k] and v_var[k]])
+        out["corr_oracle_value_true_gain"] = corr_over(oracle, gains, [k for k in range(n) if o_var[k] and g_var[k]])
         out["true_gain_of_oracle_pick_m"] = mean([float(g[o >= o.max() - 1e-9].mean()) for o, g in zip(oracle, gains)])
         # where the spec cannot tell the candidates apart (no candidate makes an answer come true),
         # V's order is the model's graded guess below the thresholds: is that guess the gain's order?
-        for name, keep in (("varies", set(varies)), ("flat", set(range(len(oracle))) - set(varies))):
-            out[f"corr_value_true_gain_where_oracle_{name}"] = mean(
-                [float(np.corrcoef(values[k], gains[k])[0, 1]) for k in sorted(keep)
-                 if gains[k].std() > 1e-6 and values[k].std() > 0])
+        for name, want in (("varies", True), ("flat", False)):
+            out[f"corr_value_true_gain_where_oracle_{name}"] = corr_over(values, gains,
+                                                                         [k for k in both if o_var[k] == want])
     return out
 
 
@@ -380,7 +389,7 @@ def summarize(tally: Tally, task: str, args: argparse.Namespace) -> dict[str, An
     subgoal (``per_subgoal``), so LangTable push reports keep their keys."""
     out: dict[str, Any] = {"task": task, "proposer": args.proposer, "replans": len(tally.gains),
                            "candidates": args.candidates,
-                           **ranking_summary(tally.values, tally.gains, tally.oracle_values),
+                           **tally.ranking(range(len(tally.values))),
                            "seconds": round(tally.seconds, 1)}
     if args.skip:
         out["skip"] = args.skip
@@ -394,15 +403,13 @@ def summarize(tally: Tally, task: str, args: argparse.Namespace) -> dict[str, An
         out["by_step"] = []
         for lo, hi in zip(edges[:-1], edges[1:]):
             keep = [k for k, t in enumerate(tally.steps) if t >= lo and (hi is None or t < hi)]
-            ranking = ranking_summary([tally.values[k] for k in keep], [tally.gains[k] for k in keep],
-                                      [tally.oracle_values[k] for k in keep])
+            ranking = tally.ranking(keep)
             out["by_step"].append({"steps": f"{lo}-{'' if hi is None else hi - 1}", "replans": len(keep), **ranking})
     if len(tally.subgoals) > 1:
         out["per_subgoal"] = []
         for i, name in enumerate(tally.subgoals):
             keep = [k for k, ph in enumerate(tally.phases) if ph == i]
-            ranking = ranking_summary([tally.values[k] for k in keep], [tally.gains[k] for k in keep],
-                                      [tally.oracle_values[k] for k in keep])
+            ranking = tally.ranking(keep)
             out["per_subgoal"].append({"subgoal": name, "replans": len(keep), **ranking})
     order = list(LABEL_NAMES.values())  # LangTable's historical order; the rest in spec order
     for label in sorted(tally.answers, key=lambda k: order.index(k) if k in order else len(order)):

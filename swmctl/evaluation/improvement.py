@@ -539,7 +539,7 @@ def table_markdown(t: dict[str, Any]) -> str:
                                                   f"[{a['ci95'][0]:.0f}, {a['ci95'][1]:.0f}]" for c, a in avg.items())]
         lines.append("")
     p = t["swm_planner"]
-    objective = f", objective {p['objective']}" if p.get("objective") not in (None, "per subgoal spec") else ""
+    objective = f", objective {p['objective']}" if p["objective"] != "per subgoal spec" else ""
     lines += [f"SWM planner: {p['name']}, {p['proposals']} proposal(s){objective}; " + "; ".join(
         f"{w}: " + ", ".join(f"{k}={v}" for k, v in s.items()) for w, s in p["settings"].items()),
         f"Cells: {', '.join(f'{n} {s}' for s, n in t['cells'].items())}; work time {t['work_s'] / 3600:.2f} h.", ""]

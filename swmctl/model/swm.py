@@ -52,12 +52,22 @@ def pairwise_rank_loss(logits: torch.Tensor, labels: torch.Tensor, pair_group: t
     """
     if pair_group is None:
         return logits.new_zeros(())
-    z = logits[:, 1] - logits[:, 0]
-    g = pair_group.to(logits.device)
     y = labels.to(logits.device).bool()
-    pairs = (g[:, None] == g[None, :]) & (g[:, None] >= 0) & y[:, None] & ~y[None, :]
+    return _logistic_pair_loss(logits, _same_group(pair_group, logits.device) & y[:, None] & ~y[None, :])
+
+
+def _same_group(pair_group: torch.Tensor, device: torch.device) -> torch.Tensor:
+    """(Q, Q) mask of the row pairs that belong to one branch question group (ids >= 0)."""
+    g = pair_group.to(device)
+    return (g[:, None] == g[None, :]) & (g[:, None] >= 0)
+
+
+def _logistic_pair_loss(logits: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
+    """mean softplus(-(z_i - z_j)) over the (i, j) pairs where row i should rank above row j, with
+    z = logit(yes) - logit(no); 0 when there is no pair."""
     if not bool(pairs.any()):
         return logits.new_zeros(())
+    z = logits[:, 1] - logits[:, 0]
     return F.softplus(-(z[:, None] - z[None, :]))[pairs].mean()
 
 
@@ -73,16 +83,12 @@ def graded_rank_loss(logits: torch.Tensor, labels: torch.Tensor, pair_group: tor
     different answers are the other loss's."""
     if pair_group is None or graded is None:
         return logits.new_zeros(())
-    z = logits[:, 1] - logits[:, 0]
-    g = pair_group.to(logits.device)
     s = graded.to(logits.device)
     y = labels.to(logits.device)
-    ok = (g >= 0) & torch.isfinite(s)
+    ok = torch.isfinite(s)
     diff = torch.nan_to_num(s[:, None] - s[None, :], nan=0.0)
-    pairs = (g[:, None] == g[None, :]) & ok[:, None] & ok[None, :] & (y[:, None] == y[None, :]) & (diff > margin)
-    if not bool(pairs.any()):
-        return logits.new_zeros(())
-    return F.softplus(-(z[:, None] - z[None, :]))[pairs].mean()
+    pairs = _same_group(pair_group, logits.device) & ok[:, None] & ok[None, :] & (y[:, None] == y[None, :])
+    return _logistic_pair_loss(logits, pairs & (diff > margin))
 
 
 class SemanticWorldModel:
