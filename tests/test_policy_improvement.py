@@ -116,6 +116,23 @@ def test_a_row_whose_base_policy_is_missing_is_reported_not_crashed_on(lt_model,
     assert "base policy missing" in (tmp_path / "t" / "table.md").read_text()
 
 
+def test_objective_reaches_the_swm_cells_only(lt_model, avd_run, tmp_path, capsys):
+    """--objective is the SWM column's planning value: its cells get it (and their own folders),
+    the base cells do not; an unknown objective is a one-line usage error."""
+    cfg = dict(rows=(PUSH,), columns=("base", "swm"))
+    plans = {o: im.Plan(tiny_config(tmp_path / "t", lt_model, avd_run, objective=o, **cfg)) for o in (None, "prob")}
+    swm, base = f"eval/{PUSH}/swm", f"eval/{PUSH}/base"
+    assert plans[None].cells[swm].out != plans["prob"].cells[swm].out
+    assert plans[None].cells[base].out == plans["prob"].cells[base].out
+    kw, _ = plans["prob"].agent(im.select_rows((PUSH,))[0], "swm")
+    assert kw["objective"] == "prob"
+    assert load_script().config_from_args(load_script().parser().parse_args(
+        ["--root", str(tmp_path / "t"), "--objective", "prob"])).objective == "prob"
+    with pytest.raises(SystemExit) as e:
+        load_script().main(["--root", str(tmp_path / "t"), "--objective", "best", "--dry-run"])
+    assert e.value.code == 2 and "--objective" in capsys.readouterr().err
+
+
 # (d) --------------------------------------------------------------------------------------------------
 def test_dry_run_lists_the_cells_and_runs_nothing(lt_model, tmp_path, capsys):
     root = tmp_path / "never"
