@@ -228,3 +228,34 @@ def test_objective_is_checked_and_old_evaluations_resume_as_prob(tiny_model):
     assert _cfg(tiny_model, objective="logprob").identity()["objective"] == "logprob"
     assert _cfg(tiny_model).identity() != _cfg(tiny_model, objective="prob").identity()
 
+
+
+def test_failures_distance_to_go_is_tracked_per_subgoal_and_summarised():
+    from swmctl.evaluation.runner import ToGo, to_go_summary
+
+    t = ToGo.start({"subgoal_to_go": 0.10, "subgoal_index": 0})
+    for d, i in [(0.06, 0), (0.08, 0), (0.0, 1), (0.05, 1), (0.03, 1), (0.04, 1)]:
+        t.update({"subgoal_to_go": d, "subgoal_index": i})
+    # the second subgoal starts where the first left the scene (0.0 on its first step)
+    assert t.record() == {"subgoal": 1, "start": 0.0, "best": 0.0, "final": 0.04}
+    assert not ToGo.start({}).tracked  # worlds without the field (OGBench) record nothing
+    recs = [{"success": False, "to_go_m": {"start": 0.1, "best": 0.005, "final": 0.02}},
+            {"success": False, "to_go_m": {"start": 0.1, "best": 0.05, "final": 0.12}},
+            {"success": False, "to_go_m": {"start": 0.1, "best": 0.03, "final": 0.04}},
+            {"success": True, "to_go_m": {"start": 0.1, "best": 0.0, "final": 0.0}}]
+    assert to_go_summary(recs) == {"failures": 3, "median_best_m": 0.03, "median_final_m": 0.04,
+                                   "near_misses": 1, "ended_farther": 1}
+    assert to_go_summary(recs[3:]) == {}
+
+
+def test_eval_records_the_distance_to_go_and_rejects_a_torn_one(tiny_model, tmp_path):
+    out = tmp_path / "ev"
+    info = evaluate(_cfg(tiny_model, seeds=(6000,)), out)
+    rec = info["per_episode"][0]
+    assert rec["to_go_m"]["start"] > 0 and rec["to_go_m"]["best"] <= rec["to_go_m"]["start"]
+    if not rec["success"]:
+        assert info["aggregated"]["failures_to_go"]["failures"] == 1
+    path = out / "episodes" / "seed_6000.json"
+    path.write_text(json.dumps({**rec, "to_go_m": {"start": 0.1, "best": -1, "final": 0.0}}))
+    with pytest.raises(SwmctlError, match="to_go_m"):
+        evaluate(_cfg(tiny_model, seeds=(6000,)), out)

@@ -10,7 +10,7 @@ from swmctl.envs.langtable import LangTableEnv, parse_task
 from swmctl.envs.langtable.blocks import BLOCK_SETS
 from swmctl.envs.langtable.env import ACTION_LIMIT
 from swmctl.envs.langtable.oracles import run_oracle
-from swmctl.envs.langtable.tasks import TaskProgress, subgoal_done
+from swmctl.envs.langtable.tasks import TaskProgress, subgoal_done, subgoal_to_go
 from swmctl.errors import SwmctlError
 
 
@@ -109,6 +109,47 @@ def test_success_predicates_on_constructed_states():
     gs = np.array([0.4, 0.0])
     assert subgoal_done(sep, NAMES, np.zeros(2), layout(green_star=gs, red_moon=gs + [0.101, 0], blue_cube=gs - [0, 0.11]))
     assert not subgoal_done(sep, NAMES, np.zeros(2), layout(green_star=gs, red_moon=gs + [0.099, 0], blue_cube=gs - [0, 0.11]))
+
+
+def test_distance_to_go_on_constructed_states():
+    bc = layout()[NAMES.index("blue_cube")]
+    reach = parse_task("reach_blue_cube").subgoals[0]
+    assert subgoal_to_go(reach, NAMES, bc + [0.08, 0], layout()) == pytest.approx(0.03)
+    assert subgoal_to_go(reach, NAMES, bc + [0.049, 0], layout()) == 0.0
+    push = parse_task("push_red_moon_to_blue_cube").subgoals[0]
+    assert subgoal_to_go(push, NAMES, np.zeros(2), layout(red_moon=bc + [0, 0.1])) == pytest.approx(0.025)
+    assert subgoal_to_go(push, NAMES, np.zeros(2), layout(red_moon=bc + [0, 0.074])) == 0.0
+    sep = parse_task("separate_green_star_from_red_moon_and_blue_cube").subgoals[0]
+    gs = np.array([0.4, 0.0])
+    # the closest avoid block decides: 0.06 from the centre, 0.04 short of 0.1
+    state = layout(green_star=gs, red_moon=gs + [0.06, 0], blue_cube=gs - [0, 0.2])
+    assert subgoal_to_go(sep, NAMES, np.zeros(2), state) == pytest.approx(0.04)
+    # a multi-step task measures its current subgoal, 0 once all are done
+    prog = TaskProgress(parse_task("push_red_moon_to_blue_cube_then_green_star_to_yellow_star"))
+    ys = layout()[NAMES.index("yellow_star")]
+    first = layout(red_moon=bc + [0.03, 0], green_star=ys + [0.1, 0])
+    prog.update(1, NAMES, np.zeros(2), first)
+    assert prog.to_go(NAMES, np.zeros(2), first) == pytest.approx(0.025)
+    both = layout(red_moon=bc + [0.03, 0], green_star=ys + [0.03, 0])
+    assert prog.update(2, NAMES, np.zeros(2), both) and prog.to_go(NAMES, np.zeros(2), both) == 0.0
+
+
+def test_info_reports_progress_after_the_step_that_made_it():
+    """``subgoal_index`` and ``subgoal_to_go`` describe the state after the step (the oracle and
+    the evaluation's switch check read them): on the step that succeeds they already say done."""
+    from swmctl.envs.langtable.oracles import TaskOracle
+
+    env = LangTableEnv(task="push_red_moon_to_blue_cube", render_mode=None)
+    _, info = env.reset(seed=3)
+    assert info["subgoal_to_go"] > 0.02 and info["subgoal_index"] == 0
+    oracle = TaskOracle()
+    oracle.reset(info, np.random.default_rng(3))
+    to_go = [info["subgoal_to_go"]]
+    while not info["success"] and len(to_go) <= env.max_steps:
+        _, _, _, _, info = env.step(oracle.act(info))
+        to_go.append(info["subgoal_to_go"])
+    assert info["success"] and info["subgoal_index"] == 1 and to_go[-1] == 0.0
+    assert min(to_go[:-1]) > 0  # not done before the success step
 
 
 def test_multistep_subgoals_must_come_in_order():

@@ -333,7 +333,8 @@ class Plan:
             info = evaluate(ecfg, out, workers=self.cfg.workers, videos=self.cfg.videos)
             agg = info["aggregated"]
             return {k: agg[k] for k in ("episodes", "successes", "pc_success", "ci95", "plan_s_per_chunk", "eval_ep_s",
-                                        "first_subgoal_done", "subgoal_switches", "premature_switches") if k in agg}
+                                        "first_subgoal_done", "subgoal_switches", "premature_switches", "failures_to_go")
+                    if k in agg}
 
         key = {"eval": ecfg.identity(), "seeds": format_seed_spec(list(ecfg.seeds)), **after}
         cell = self.add(Cell(f"eval/{row.id}/{column}", "eval", f"{COLUMN_TITLES[column]} on {row.id}", out, key,

@@ -36,6 +36,11 @@ def load_episode_record(path: Path) -> dict[str, Any]:
             raise SwmctlError(f"{path}: field {k!r} must be {desc}, got {v!r}{hint}")
         if k != "success" and v < 0:
             raise SwmctlError(f"{path}: field {k!r} must be >= 0, got {v!r}{hint}")
+    to_go = rec.get("to_go_m")
+    if to_go is not None and not (isinstance(to_go, dict) and all(
+            isinstance(to_go.get(k), (int, float)) and not isinstance(to_go.get(k), bool) and to_go[k] >= 0
+            for k in ("start", "best", "final"))):
+        raise SwmctlError(f"{path}: field 'to_go_m' must hold start, best and final distances >= 0, got {to_go!r}{hint}")
     if path.name != f"seed_{rec['seed']}.json":
         raise SwmctlError(f"{path}: field 'seed' is {rec['seed']}, not the seed of its file name{hint}")
     return rec

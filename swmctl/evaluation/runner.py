@@ -163,6 +163,7 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
     # the env's own (privileged) subgoal progress at each of the agent's switches: a switch made
     # before the subgoal was truly done is a switching error of the world model's zero-horizon answers
     true_at_switch: list[int] = []
+    to_go = ToGo.start(info)
     while not done:
         switches = len(agent.stats.subgoal_switches)
         chunk = agent.act(frame)
@@ -174,6 +175,7 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
             if frames is not None:
                 frames.append(frame)
             success = success or success_of(info)
+            to_go.update(info)
             if terminated or truncated:
                 done = True
                 break
@@ -188,10 +190,57 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
         # a multi-step task whose subgoals the env tracks (LangTable)
         rec["true_subgoals_done"] = int(info["subgoal_index"])  # len(subgoals) on success
         rec["true_subgoal_at_switch"] = true_at_switch
+    if to_go.tracked:
+        rec["to_go_m"] = to_go.record()
     if frames is not None:
         write_video(video, frames)
         rec["video"] = str(video.name)
     return rec
+
+
+@dataclass
+class ToGo:
+    """An episode's distance from the success test of the subgoal the env is on (``info``'s
+    ``subgoal_to_go``, LangTable): at the start of that subgoal, its best and its final value.
+    It tells a near miss (best within a centimetre) from a push that never came close."""
+
+    tracked: bool
+    subgoal: int = 0
+    first: float = 0.0
+    best: float = 0.0
+    final: float = 0.0
+
+    @classmethod
+    def start(cls, info: dict[str, Any]) -> "ToGo":
+        if "subgoal_to_go" not in info:
+            return cls(False)
+        d = float(info["subgoal_to_go"])
+        return cls(True, int(info.get("subgoal_index", 0)), d, d, d)
+
+    def update(self, info: dict[str, Any]) -> None:
+        if not self.tracked:
+            return
+        d, i = float(info["subgoal_to_go"]), int(info.get("subgoal_index", 0))
+        if i != self.subgoal:  # a new subgoal starts from where the last one left the scene
+            self.subgoal, self.first, self.best = i, d, d
+        self.best, self.final = min(self.best, d), d
+
+    def record(self) -> dict[str, Any]:
+        return {"subgoal": self.subgoal, "start": round(self.first, 4), "best": round(self.best, 4),
+                "final": round(self.final, 4)}
+
+
+def to_go_summary(records: list[dict[str, Any]], near: float = 0.01) -> dict[str, Any]:
+    """Where the failed episodes ended: the median distance to go of their last subgoal at its
+    best and at the end, how many came within ``near`` metres of success, and how many ended
+    farther than they started (pushed the wrong way or knocked apart)."""
+    failed = [r["to_go_m"] for r in records if not r["success"] and "to_go_m" in r]
+    if not failed:
+        return {}
+    return {"failures": len(failed), "median_best_m": round(float(np.median([f["best"] for f in failed])), 4),
+            "median_final_m": round(float(np.median([f["final"] for f in failed])), 4),
+            "near_misses": sum(f["best"] <= near for f in failed),
+            "ended_farther": sum(f["final"] > f["start"] for f in failed)}
 
 
 def write_video(path: Path, frames: list[np.ndarray], fps: int = 10) -> None:
@@ -259,6 +308,7 @@ def summarize(cfg: EvalConfig, records: list[dict[str, Any]], eval_s: float) -> 
         "per_episode": sorted(records, key=lambda r: r["seed"]),
         "aggregated": {
             **subgoal_summary(records),
+            **({"failures_to_go": t} if (t := to_go_summary(records)) else {}),
             "episodes": n, "successes": k, "pc_success": 100.0 * k / n if n else 0.0,
             "ci95": [round(100.0 * lo, 2), round(100.0 * hi, 2)], "interval": "wilson",
             # eval_s is this run's wall time (a resumed run did part of the work earlier);

@@ -26,7 +26,8 @@ class LangTableEnv(gym.Env):
 
     ``info`` carries the privileged state after every reset/step: ``peg_xy`` (2,),
     ``block_xy`` (8, 2), ``block_yaw`` (8,), ``block_names``, ``block_set``, the task, its
-    progress and ``success``.
+    progress (``subgoal_index``; ``subgoal_to_go``, metres from the current subgoal's success
+    test) and ``success``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -62,6 +63,8 @@ class LangTableEnv(gym.Env):
         if self.progress is not None:
             self.progress.update(0, self.block_names, info["peg_xy"], info["block_xy"])
             info["success"] = self.progress.success
+            info["subgoal_index"] = self.progress.index
+            info["subgoal_to_go"] = self.progress.to_go(self.block_names, info["peg_xy"], info["block_xy"])
         return self._frame, info
 
     def step(self, action):
@@ -77,6 +80,8 @@ class LangTableEnv(gym.Env):
         success = False
         if self.progress is not None:
             success = self.progress.update(self._steps, self.block_names, info["peg_xy"], info["block_xy"])
+            info["subgoal_index"] = self.progress.index
+            info["subgoal_to_go"] = self.progress.to_go(self.block_names, info["peg_xy"], info["block_xy"])
         info["success"] = success
         terminated = bool(success and self.terminate_on_success)
         truncated = self._steps >= self.max_steps

@@ -120,6 +120,25 @@ def subgoal_done(g: Subgoal, names: tuple[str, ...], peg_xy: np.ndarray, block_x
     raise ValueError(g.kind)
 
 
+def subgoal_to_go(g: Subgoal, names: tuple[str, ...], peg_xy: np.ndarray, block_xy: np.ndarray) -> float:
+    """How far (metres) a state is from passing :func:`subgoal_done`: 0 when it passes, else the
+    distance that the success test's distance still has to shrink (reach, push) or grow (separate,
+    the closest avoid block). A failed episode's final value tells a near miss from a wrong push."""
+    if subgoal_done(g, names, peg_xy, block_xy):
+        return 0.0
+    idx = {n: i for i, n in enumerate(names)}
+    a = block_xy[idx[g.block]]
+    if g.kind == "reach":
+        gap = float(np.linalg.norm(peg_xy - a)) - REACH_DIST
+    elif g.kind == "separate":
+        gap = SEPARATE_DIST - min(float(np.linalg.norm(block_xy[idx[o]] - a)) for o in g.avoid)
+    elif g.kind == "push":
+        gap = float(np.linalg.norm(block_xy[idx[g.other]] - a)) - PUSH_DIST
+    else:
+        raise ValueError(g.kind)
+    return max(gap, 0.0)  # at the threshold itself the test is strict: not done, 0 to go
+
+
 @dataclass
 class TaskProgress:
     """Tracks multi-step tasks: subgoals must be achieved in order."""
@@ -137,3 +156,7 @@ class TaskProgress:
             self.index += 1
             self.done_at.append(step)
         return self.success
+
+    def to_go(self, names: tuple[str, ...], peg_xy: np.ndarray, block_xy: np.ndarray) -> float:
+        """:func:`subgoal_to_go` of the current subgoal (0 once the task is done)."""
+        return 0.0 if self.success else subgoal_to_go(self.task.subgoals[self.index], names, peg_xy, block_xy)
