@@ -6,9 +6,9 @@
 #
 # Two lanes run side by side, one CPU thread each (LangTable; OGBench). Every step is
 # resumable: re-running the script skips finished collections and resumes trainings.
-# On 2 CPU cores about 10.5 hours in all. The LangTable lane is the long one: ~70 min world-model
+# On 2 CPU cores about 11 hours in all. The LangTable lane is the long one: ~70 min world-model
 # collection, 60 min world model, 6 x (11 min demonstrations + 45 min policy), 32 + 31 min policy
-# branches, 30 min + 2 x 3,000 steps (about 30 min each alone) of fine-tuning. The stage times measured 2026-12-15 are in README "Shipped models".
+# branches, 30 min + 3 x 3,000 steps (about 30-40 min each alone) of fine-tuning. The stage times measured 2026-12-15 are in README "Shipped models".
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
 W=$(realpath -m "${1:-build/defaults}")
@@ -81,8 +81,11 @@ langtable_lane() {
   # fourth stage: 3,000 more steps on the same data with the graded ranking loss
   # (push table 48.8% -> 57.2% with the paper's objective, docs/world-model.md "The graded ranking loss")
   swmctl train --saqa lt_saqa_pol3 --out lt_swm_ft3 --config "$CFG/swm_langtable_finetune3.yaml" --init-from lt_swm_ft2
-  swmctl train --eval-only --model lt_swm_ft3 --saqa lt_saqa --json > lt_swm_ft3_eval.json
-  swmctl train --eval-only --model lt_swm_ft3 --saqa lt_saqa_ood --json > lt_swm_ft3_eval_ood.json
+  # fifth stage: 3,000 more steps with the graded loss at weight 2 (push table 57.2% -> 64.0%,
+  # docs/world-model.md "The graded loss at weight 2")
+  swmctl train --saqa lt_saqa_pol3 --out lt_swm_ft4 --config "$CFG/swm_langtable_finetune4.yaml" --init-from lt_swm_ft3
+  swmctl train --eval-only --model lt_swm_ft4 --saqa lt_saqa --json > lt_swm_ft4_eval.json
+  swmctl train --eval-only --model lt_swm_ft4 --saqa lt_saqa_ood --json > lt_swm_ft4_eval_ood.json
 }
 
 ogbench_lane() {
@@ -108,29 +111,29 @@ wait $og
 
 # closed-loop measurements for the model cards (seeds 6000-6049 are never trained on)
 cd "$W"
-swmctl eval --task reach_blue_cube --model lt_swm_ft3 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+swmctl eval --task reach_blue_cube --model lt_swm_ft4 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_lt_reach_blue_cube
-swmctl eval --task separate_green_star --model lt_swm_ft3 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+swmctl eval --task separate_green_star --model lt_swm_ft4 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_lt_separate_green_star
 for t in reach_purple_cube separate_green_moon; do
-  swmctl eval --task $t --ood --model lt_swm_ft3 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+  swmctl eval --task $t --ood --model lt_swm_ft4 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
       --no-report --no-progress --out eval_lt_ood_$t
 done
 swmctl eval --task reach_red --model og_swm --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_og_reach_red
 swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy
-swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --model lt_swm_ft3 \
+swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --model lt_swm_ft4 \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy_swm
 swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy
 
 SHIP="python $HERE/ship_checkpoint.py"
-$SHIP lt_swm_ft3/best swm_langtable --eval-only lt_swm_ft3_eval.json --eval-only lt_swm_ft3_eval_ood.json \
+$SHIP lt_swm_ft4/best swm_langtable --eval-only lt_swm_ft4_eval.json --eval-only lt_swm_ft4_eval_ood.json \
     --eval eval_lt_reach_blue_cube --eval eval_lt_separate_green_star \
     --eval eval_lt_ood_reach_purple_cube --eval eval_lt_ood_separate_green_moon --eval eval_lt_policy_swm \
     --note "data: scripts/build_default_models.sh (LangTable lane), seeds 0-99, plus branches of five base policies' samples (seeds 0-59 / 0-39, then with push_away seeds 0-39 / 40-59); held out: seeds 25-29,35-39,50-59,90-99" \
-    --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread, then scripts/defaults/swm_langtable_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_langtable_finetune2.yaml, 3,000 steps, then scripts/defaults/swm_langtable_finetune3.yaml (graded ranking loss), 3,000 steps"
+    --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread, then scripts/defaults/swm_langtable_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_langtable_finetune2.yaml, 3,000 steps, then scripts/defaults/swm_langtable_finetune3.yaml (graded ranking loss), 3,000 steps, then scripts/defaults/swm_langtable_finetune4.yaml (graded loss at weight 2), 3,000 steps"
 $SHIP og_swm/best swm_ogbench --eval-only og_swm_eval.json --eval eval_og_reach_red \
     --note "data: 100 expert stack_blue_yellow + 100 mix episodes with branches, seeds 0-99; held out: 90-99" \
     --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread"
