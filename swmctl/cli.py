@@ -293,6 +293,9 @@ def eval_cmd(
                                             "gradient over one base policy (measured better on the push table), "
                                             "else each subgoal's spec, logprob unless it says 'objective: prob'."),
     max_steps: Optional[int] = typer.Option(None, help="Episode length (default: LangTable 120, OGBench 200)."),
+    done_threshold: Optional[float] = typer.Option(None, help="Completion test for every subgoal: the zero-horizon "
+                                                   "p(desired) that judges it done, in (0, 1). Default: each "
+                                                   "subgoal's spec (the paper's 0.9)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     json_out: bool = typer.Option(False, "--json", help="Print the aggregate as JSON."),
     report: bool = typer.Option(True, "--report/--no-report", help="Write report.html into the output folder."),
@@ -304,7 +307,8 @@ def eval_cmd(
     from swmctl.planning.commands import run_eval
 
     run_eval(task, model, policy, planner, seeds, ood, out, workers, videos, settings, execute, horizon,
-             subchunk, proposals, max_steps, progress, json_out, report=report, avd=avd, objective=objective)
+             subchunk, proposals, max_steps, progress, json_out, report=report, avd=avd, objective=objective,
+             done_threshold=done_threshold)
 
 
 @app.command("report")

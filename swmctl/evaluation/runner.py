@@ -61,6 +61,8 @@ class EvalConfig:
     # the planning value: "logprob" (sum of W log p(desired)) or "prob" (the paper's) for every
     # subgoal; None: each subgoal's spec (logprob unless it says objective: prob)
     objective: str | None = None
+    # the completion test's threshold for every subgoal (None: each subgoal's spec, the paper's 0.9)
+    done_threshold: float | None = None
 
     def identity(self) -> dict[str, Any]:
         """Everything but the seeds: a resumed run must match it."""
@@ -72,6 +74,8 @@ class EvalConfig:
             d["subgoal_policies"] = list(d["subgoal_policies"])
         if d["objective"] == "prob":
             d.pop("objective")  # evaluations written before the field existed planned with "prob"
+        if d["done_threshold"] is None:
+            d.pop("done_threshold")  # as evaluations written before the field existed
         return d
 
     def check(self) -> None:
@@ -85,6 +89,8 @@ class EvalConfig:
             raise SwmctlError(f"--execute must be in [1, {self.horizon}], got {self.execute}")
         check_task(self.world, self.task, self.ood)
         check_objective(self.objective)
+        if self.done_threshold is not None and not 0.0 < self.done_threshold < 1.0:
+            raise SwmctlError(f"--done-threshold must be in (0, 1), got {self.done_threshold}")
         if self.subgoal_policies:
             self._check_subgoal_policies()
 
@@ -150,13 +156,23 @@ def build_agent(cfg: EvalConfig) -> Any:
                          objective=cfg.objective)
 
 
+def with_done_threshold(spec: Any, threshold: float | None) -> Any:
+    """``spec`` with every subgoal's completion threshold replaced (None: unchanged)."""
+    if threshold is None:
+        return spec
+    import dataclasses
+
+    return dataclasses.replace(spec, subgoals=tuple(dataclasses.replace(g, done_threshold=float(threshold))
+                                                    for g in spec.subgoals))
+
+
 def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | None = None) -> dict[str, Any]:
     """One closed-loop episode; returns its record (and writes its video if asked)."""
     from swmctl.planning.spec import load_task_spec
 
     t0 = time.perf_counter()
     frame, info = env.reset(seed=int(seed))
-    agent.reset(load_task_spec(cfg.world, cfg.task, info), seed=int(seed))
+    agent.reset(with_done_threshold(load_task_spec(cfg.world, cfg.task, info), cfg.done_threshold), seed=int(seed))
     agent.observe(frame, info)
     frames = [frame] if video is not None else None
     success, steps, done = success_of(info), 0, success_of(info)

@@ -153,7 +153,7 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
              ood: bool, out: Path | None, workers: int, videos: int, settings: Sequence[str] | None,
              execute: int, horizon: int, subchunk: int, proposals: int | None, max_steps: int | None,
              progress: bool, json_out: bool, report: bool = True, avd: Path | None = None,
-             objective: str | None = None) -> dict[str, Any]:
+             objective: str | None = None, done_threshold: float | None = None) -> dict[str, Any]:
     from swmctl.evaluation.runner import EvalConfig, evaluate
     from swmctl.model.commands import resolve_checkpoint
     from swmctl.utils.seeds import parse_seed_spec
@@ -226,7 +226,7 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
                      policy=str(policy) if policy else None, subgoal_policies=subgoal_policies,
                      planner=name, planner_settings=chosen,
                      ood=ood, horizon=horizon, subchunk=subchunk, execute=execute, proposals=proposals,
-                     max_steps=max_steps, objective=objective)
+                     max_steps=max_steps, objective=objective, done_threshold=done_threshold)
     check_out_folder(out, "evaluation")
     cfg.check()
     bar = Progress(TextColumn("[bold]eval"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
