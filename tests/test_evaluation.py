@@ -262,13 +262,11 @@ def test_eval_records_the_distance_to_go_and_rejects_a_torn_one(tiny_model, tmp_
 
 
 def test_done_threshold_overrides_every_subgoal_and_is_checked(tiny_model, tmp_path):
-    from swmctl.evaluation.runner import with_done_threshold
-
     spec = load_task_spec("langtable", "push_red_pentagon_to_blue_moon_then_yellow_pentagon_to_red_moon")
     assert [g.done_threshold for g in spec.subgoals] == [0.9, 0.9]
-    lowered = with_done_threshold(spec, 0.5)
+    lowered = spec.with_done_threshold(0.5)
     assert [g.done_threshold for g in lowered.subgoals] == [0.5, 0.5]
-    assert lowered.subgoals[0].terms == spec.subgoals[0].terms and with_done_threshold(spec, None) is spec
+    assert lowered.subgoals[0].terms == spec.subgoals[0].terms and spec.with_done_threshold(None) is spec
     p = np.array([0.6, 0.0])  # p(touching) 0.6: done at 0.5, not at the paper's 0.9
     assert lowered.subgoals[0].is_done(p) and not spec.subgoals[0].is_done(p)
     assert "done_threshold" not in _cfg(tiny_model).identity()  # old evaluations still resume

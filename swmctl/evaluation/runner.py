@@ -24,7 +24,7 @@ from swmctl.evaluation.envs import check_task, make_eval_env, success_of
 from swmctl.data.manifest import read_json
 from swmctl.evaluation.intervals import wilson_interval
 from swmctl.evaluation.records import load_episode_record
-from swmctl.planning.spec import check_objective
+from swmctl.planning.spec import check_done_threshold, check_objective
 from swmctl.utils.io import atomic_path, write_json_atomic
 from swmctl.utils.threads import choose_threads
 
@@ -89,8 +89,8 @@ class EvalConfig:
             raise SwmctlError(f"--execute must be in [1, {self.horizon}], got {self.execute}")
         check_task(self.world, self.task, self.ood)
         check_objective(self.objective)
-        if self.done_threshold is not None and not 0.0 < self.done_threshold < 1.0:
-            raise SwmctlError(f"--done-threshold must be in (0, 1), got {self.done_threshold}")
+        if self.done_threshold is not None:
+            check_done_threshold(self.done_threshold, "--done-threshold")
         if self.subgoal_policies:
             self._check_subgoal_policies()
 
@@ -156,23 +156,13 @@ def build_agent(cfg: EvalConfig) -> Any:
                          objective=cfg.objective)
 
 
-def with_done_threshold(spec: Any, threshold: float | None) -> Any:
-    """``spec`` with every subgoal's completion threshold replaced (None: unchanged)."""
-    if threshold is None:
-        return spec
-    import dataclasses
-
-    return dataclasses.replace(spec, subgoals=tuple(dataclasses.replace(g, done_threshold=float(threshold))
-                                                    for g in spec.subgoals))
-
-
 def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | None = None) -> dict[str, Any]:
     """One closed-loop episode; returns its record (and writes its video if asked)."""
     from swmctl.planning.spec import load_task_spec
 
     t0 = time.perf_counter()
     frame, info = env.reset(seed=int(seed))
-    agent.reset(with_done_threshold(load_task_spec(cfg.world, cfg.task, info), cfg.done_threshold), seed=int(seed))
+    agent.reset(load_task_spec(cfg.world, cfg.task, info).with_done_threshold(cfg.done_threshold), seed=int(seed))
     agent.observe(frame, info)
     frames = [frame] if video is not None else None
     success, steps, done = success_of(info), 0, success_of(info)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -32,6 +32,13 @@ OBJECTIVES = ("logprob", "prob")
 DEFAULT_OBJECTIVE = "logprob"
 _QUESTION_KEYS = {"family", "text", "slots", "template", "answer", "weight", "done", "each"}
 _PLACEHOLDER = re.compile(r"\{(\w+)\}")
+
+
+def check_done_threshold(threshold: Any, name: str) -> float:
+    """``threshold`` if it is a number in (0, 1), else a one-line error naming it (``name``)."""
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0 < threshold < 1:
+        raise SwmctlError(f"{name} must be in (0, 1), got {threshold!r}")
+    return float(threshold)
 
 
 def check_objective(objective: str | None) -> str | None:
@@ -83,6 +90,12 @@ class TaskSpec:
     task: str
     world: str
     subgoals: tuple[Subgoal, ...]
+
+    def with_done_threshold(self, threshold: float | None) -> "TaskSpec":
+        """This spec with every subgoal's completion threshold replaced (None: unchanged)."""
+        if threshold is None:
+            return self
+        return replace(self, subgoals=tuple(replace(g, done_threshold=float(threshold)) for g in self.subgoals))
 
     def describe(self) -> str:
         lines = [f"task {self.task} ({self.world}), {len(self.subgoals)} subgoal(s)"]
@@ -178,9 +191,7 @@ def build_subgoals(path: Path, values: Mapping[str, Any]) -> tuple[str, tuple[Su
     for gi, g in enumerate(subgoals):
         where = f"{path} subgoal {gi + 1}"
         g = _checked_mapping(g, _SUBGOAL_KEYS, where)
-        thr = g.get("done_threshold", 0.9)
-        if isinstance(thr, bool) or not isinstance(thr, (int, float)) or not 0 < thr < 1:
-            raise SwmctlError(f"{where}: done_threshold must be in (0, 1), got {thr!r}")
+        thr = check_done_threshold(g.get("done_threshold", 0.9), f"{where}: done_threshold")
         items = g.get("questions")
         if not isinstance(items, list) or not items:
             raise SwmctlError(f"{where}: questions must be a non-empty list")

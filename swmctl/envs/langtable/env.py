@@ -61,10 +61,7 @@ class LangTableEnv(gym.Env):
         self._frame = self.scene.render()
         info = self._info()
         if self.progress is not None:
-            self.progress.update(0, self.block_names, info["peg_xy"], info["block_xy"])
-            info["success"] = self.progress.success
-            info["subgoal_index"] = self.progress.index
-            info["subgoal_to_go"] = self.progress.to_go(self.block_names, info["peg_xy"], info["block_xy"])
+            info["success"] = self._update_progress(0, info)
         return self._frame, info
 
     def step(self, action):
@@ -79,9 +76,7 @@ class LangTableEnv(gym.Env):
         info = self._info()
         success = False
         if self.progress is not None:
-            success = self.progress.update(self._steps, self.block_names, info["peg_xy"], info["block_xy"])
-            info["subgoal_index"] = self.progress.index
-            info["subgoal_to_go"] = self.progress.to_go(self.block_names, info["peg_xy"], info["block_xy"])
+            success = self._update_progress(self._steps, info)
         info["success"] = success
         terminated = bool(success and self.terminate_on_success)
         truncated = self._steps >= self.max_steps
@@ -93,6 +88,15 @@ class LangTableEnv(gym.Env):
 
     def close(self) -> None:
         self.scene.close()
+
+    def _update_progress(self, step: int, info: dict[str, Any]) -> bool:
+        """Advance the task's progress on ``info``'s state and write it into ``info`` (the subgoal
+        index and distance to go *after* this step); returns whether the task is done."""
+        assert self.progress is not None
+        done = self.progress.update(step, self.block_names, info["peg_xy"], info["block_xy"])
+        info["subgoal_index"] = self.progress.index
+        info["subgoal_to_go"] = self.progress.to_go(self.block_names, info["peg_xy"], info["block_xy"])
+        return done
 
     # -- privileged state -------------------------------------------------------------------
     def state(self) -> dict[str, np.ndarray]:

@@ -107,36 +107,31 @@ def block_set_for(task: Task | None, ood: bool) -> str:
     return set_name
 
 
-def subgoal_done(g: Subgoal, names: tuple[str, ...], peg_xy: np.ndarray, block_xy: np.ndarray) -> bool:
-    """The paper's success test of one subgoal on a state."""
+def _test_gap(g: Subgoal, names: tuple[str, ...], peg_xy: np.ndarray, block_xy: np.ndarray) -> float:
+    """The paper's success test of one subgoal as a signed distance (metres): negative when it
+    passes; else how far the tested distance still has to shrink (reach, push) or grow (separate,
+    the closest avoid block)."""
     idx = {n: i for i, n in enumerate(names)}
     a = block_xy[idx[g.block]]
     if g.kind == "reach":
-        return bool(np.linalg.norm(peg_xy - a) < REACH_DIST)
+        return float(np.linalg.norm(peg_xy - a)) - REACH_DIST
     if g.kind == "separate":
-        return all(np.linalg.norm(block_xy[idx[o]] - a) > SEPARATE_DIST for o in g.avoid)
+        return SEPARATE_DIST - min((float(np.linalg.norm(block_xy[idx[o]] - a)) for o in g.avoid), default=np.inf)
     if g.kind == "push":
-        return bool(np.linalg.norm(block_xy[idx[g.other]] - a) < PUSH_DIST)
+        return float(np.linalg.norm(block_xy[idx[g.other]] - a)) - PUSH_DIST
     raise ValueError(g.kind)
 
 
+def subgoal_done(g: Subgoal, names: tuple[str, ...], peg_xy: np.ndarray, block_xy: np.ndarray) -> bool:
+    """The paper's success test of one subgoal on a state (strict: at the threshold it fails)."""
+    return _test_gap(g, names, peg_xy, block_xy) < 0
+
+
 def subgoal_to_go(g: Subgoal, names: tuple[str, ...], peg_xy: np.ndarray, block_xy: np.ndarray) -> float:
-    """How far (metres) a state is from passing :func:`subgoal_done`: 0 when it passes, else the
-    distance that the success test's distance still has to shrink (reach, push) or grow (separate,
-    the closest avoid block). A failed episode's final value tells a near miss from a wrong push."""
-    if subgoal_done(g, names, peg_xy, block_xy):
-        return 0.0
-    idx = {n: i for i, n in enumerate(names)}
-    a = block_xy[idx[g.block]]
-    if g.kind == "reach":
-        gap = float(np.linalg.norm(peg_xy - a)) - REACH_DIST
-    elif g.kind == "separate":
-        gap = SEPARATE_DIST - min(float(np.linalg.norm(block_xy[idx[o]] - a)) for o in g.avoid)
-    elif g.kind == "push":
-        gap = float(np.linalg.norm(block_xy[idx[g.other]] - a)) - PUSH_DIST
-    else:
-        raise ValueError(g.kind)
-    return max(gap, 0.0)  # at the threshold itself the test is strict: not done, 0 to go
+    """How far (metres) a state is from passing :func:`subgoal_done`: 0 when it passes (or sits at
+    the threshold itself), else the gap. A failed episode's final value tells a near miss from a
+    wrong push."""
+    return max(_test_gap(g, names, peg_xy, block_xy), 0.0)
 
 
 @dataclass
