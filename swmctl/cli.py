@@ -270,9 +270,9 @@ def eval_cmd(
                                                 "shipped base policy, if one is shipped."),
     planner: str = typer.Option("auto", help="auto | mppi | gradient | avd (MPPI on AVD-predicted frames, --avd) | "
                                 "idql (--policy IDQL_RUN acts alone) | none (the base policy alone). auto: "
-                                "gradient ascent from the best of --proposals (8) base-policy samples when one "
-                                "base policy proposes (the better of the planners measured, docs/base-policy.md; the paper's "
-                                "setting: --planner gradient --proposals 1), else MPPI."),
+                                "gradient ascent from the best of --proposals (8) base-policy samples when a "
+                                "base policy proposes (one, or one per subgoal; the better of the planners measured, "
+                                "docs/base-policy.md; the paper's setting: --planner gradient --proposals 1), else MPPI."),
     avd: Optional[Path] = typer.Option(None, help="--planner avd: the video-diffusion run ('swmctl train --kind avd')."),
     seeds: str = typer.Option("6000-6049", help="Evaluation seeds, e.g. 6000-6049."),
     ood: bool = typer.Option(False, "--ood", help="Out-of-distribution variant (LangTable: the OOD block set; "
@@ -286,11 +286,11 @@ def eval_cmd(
     horizon: int = typer.Option(16, help="Actions planned."),
     subchunk: int = typer.Option(8, help="Value prefix length."),
     proposals: Optional[int] = typer.Option(None, help="Base-policy samples per plan (MPPI candidates / gradient "
-                                            "starts). Default: 8 for gradient with one base policy, else 1."),
+                                            "starts). Default: 8 for gradient with base policies, else 1."),
     objective: Optional[str] = typer.Option(None, help="Planning value for every subgoal: logprob (sum of weight x log "
                                             "p(desired): it still ranks candidates when none makes an answer likely "
                                             "yet) | prob (the paper's sum of weight x p). Default: prob for "
-                                            "gradient over one base policy (measured better on the push table), "
+                                            "gradient over base policies (measured better on the push table), "
                                             "else each subgoal's spec, logprob unless it says 'objective: prob'."),
     max_steps: Optional[int] = typer.Option(None, help="Episode length (default: LangTable 120, OGBench 200)."),
     done_threshold: Optional[float] = typer.Option(None, help="Completion test for every subgoal: the zero-horizon "

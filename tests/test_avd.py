@@ -122,6 +122,30 @@ def test_avd_value_is_the_swm_zero_horizon_score_on_the_predicted_frame():
     torch.testing.assert_close(value(acts), v)  # common random numbers: same chunk, same value
 
 
+@pytest.mark.parametrize("objective", ["prob", "logprob"])
+def test_batched_frame_values_equal_one_call_per_frame(objective):
+    """A real (tiny) world model scores all predicted frames in one call (frames_logodds); the
+    values equal scoring each frame alone through score(), the path a scorer without it takes."""
+    from swmctl.model.swm import SemanticWorldModel
+    from swmctl.planning.spec import spec_questions
+
+    spec = load_task_spec("langtable", "push_red_moon_to_blue_cube")
+    torch.manual_seed(0)
+    swm = SemanticWorldModel.build(sorted(set(spec_questions(spec))), ActionStats.from_bounds(-0.03, 0.03, dim=2),
+                                   "langtable", (180, 320), image_size=(90, 160), max_actions=16, d_model=32,
+                                   conv_channels=32, head_hidden=64)
+    swm.network.eval()
+    frames = np.stack([synthetic_episode(s, 4).rgb[0] for s in range(5)])
+    value = AVDValue(tiny_avd(), swm, frames[0], spec.subgoals[0], horizon=4, seed=0, objective=objective)
+    with torch.no_grad():
+        batched = value.frame_values(frames)
+        one_by_one = torch.tensor([value.frame_value(f) for f in frames])
+        z = swm.frames_logodds(frames, spec.subgoals[0].questions)
+    assert batched.shape == (5,) and z.shape == (5, len(spec.subgoals[0].questions))
+    torch.testing.assert_close(batched, one_by_one, atol=1e-5, rtol=1e-5)
+    assert batched.std() > 0  # different frames, different values: the rows read their own frame
+
+
 def test_avd_planner_plans_in_bounds_and_saves_strips(tmp_path):
     swm = StubSWM()
     goal = load_task_spec("langtable", "reach_blue_cube").subgoals[0]

@@ -191,6 +191,8 @@ def test_bench_speed_times_the_planners_and_batched_equals_naive(tiny_model):
     assert res["planners"]["gradient"]["model_calls"] == 13  # encoding + proposal + 10 steps + last step
     sc = res["scoring"]
     assert sc["rows"] == 16 * 2 * 2 and sc["max_abs_diff"] < 1e-5 and sc["speedup"] > 1
+    av = res["avd_iteration"]
+    assert av["candidates"] == 16 and av["max_abs_diff"] < 1e-5 and av["predict_s"] > 0 and av["value_batched_s"] > 0
 
 
 def test_eval_takes_one_policy_per_subgoal_of_a_multistep_task(tiny_model, tmp_path, monkeypatch, capsys):
@@ -209,10 +211,17 @@ def test_eval_takes_one_policy_per_subgoal_of_a_multistep_task(tiny_model, tmp_p
     saved = json.loads((tmp_path / "ev" / "eval_config.json").read_text())
     assert saved["subgoal_policies"] == [str(tmp_path / "p0"), str(tmp_path / "p1")] and saved["policy"] is None
     assert "policy" in capsys.readouterr().out
+    # the default planner with base policies: gradient from the best of 8 samples of the subgoal's policy
+    monkeypatch.setattr(sys, "argv", [*base, "--planner", "auto", "--policy", str(tmp_path / "p0"), "--policy",
+                                      str(tmp_path / "p1"), "--set", "iterations=1", "--out", str(tmp_path / "ev8")])
+    main()
+    saved = json.loads((tmp_path / "ev8" / "eval_config.json").read_text())
+    assert (saved["planner"], saved["proposals"], saved.get("objective", "prob")) == ("gradient", 8, "prob")
+    assert "best of 8" in capsys.readouterr().err
     for extra, msg in ((["--policy", str(tmp_path / "p0"), "--policy", str(tmp_path / "p1"), "--policy",
                          str(tmp_path / "p0")], "2 subgoal"),
-                       (["--policy", str(tmp_path / "p0"), "--policy", str(tmp_path / "p1"), "--proposals", "4"],
-                        "--proposals 1")):
+                       (["--policy", str(tmp_path / "p0"), "--policy", str(tmp_path / "p1"), "--planner", "idql"],
+                        "one --policy")):
         monkeypatch.setattr(sys, "argv", [*base, *extra, "--out", str(tmp_path / "bad")])
         with pytest.raises(SystemExit) as e:
             main()

@@ -1,5 +1,7 @@
 """IDQL baseline: IQL losses, targets, selection, reward labels, persistence, training, CLI errors."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -173,6 +175,20 @@ def test_tiny_training_lowers_the_losses_and_resumes(store, tmp_path):
     prop.observe(ep.rgb[0], {"peg_xy": ep.states["peg_xy"][0]})
     out = prop.propose(1, torch.Generator().manual_seed(0))
     assert out.shape == (1, 8, 2) and prop.last_q.shape == (4,)
+
+
+def test_behaviour_policy_trains_the_base_policys_auxiliary_target(store, tmp_path):
+    """aux_state_keys (the base recipe's block_xy head) reaches the behaviour policy, its loss is
+    logged, and a resume with other keys is refused."""
+    logs = []
+    cfg = IDQLTrainConfig.from_dict({**TINY_IDQL, "max_steps": 8, "aux_state_keys": ["block_xy"]})
+    train_idql([str(store)], TASK, tmp_path / "run", cfg, progress=False, on_log=logs.append)
+    agent = IDQLPolicy.load(tmp_path / "run" / "last")
+    assert tuple(agent.config.policy.aux_state_keys) == ("block_xy",) and agent.config.policy.aux_dim == 16
+    records = [json.loads(line) for line in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    assert all(r["aux_loss"] > 0 for r in records)
+    with pytest.raises(SwmctlError, match="aux_state_keys"):
+        train_idql([str(store)], TASK, tmp_path / "run", {**TINY_IDQL, "max_steps": 10}, progress=False)
 
 
 def test_input_errors_are_one_line(store, tmp_path):

@@ -158,6 +158,12 @@ def test_scores_batch_like_single_calls_and_gradients_reach_the_actions(model, i
     model.score(image, g, QS[:1], prefix_lengths=[4]).sum().backward()
     assert g.grad[:, :4].abs().sum() > 0
     assert torch.all(g.grad[:, 4:] == 0)  # actions after the only prefix cannot matter
+    # several frames at zero horizon in one call (the AVD planner's predicted frames)
+    frames = np.stack([image, image[::-1], 255 - image])
+    with torch.no_grad():
+        z = model.frames_logodds(frames, QS)
+    for k, f in enumerate(frames):
+        assert np.allclose(torch.sigmoid(z[k]).numpy(), model.prob_yes(f, None, QS), atol=1e-5)
 
 
 def test_lora_trains_adapters_and_the_action_projection_only(base, image, tmp_path):

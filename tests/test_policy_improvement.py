@@ -133,6 +133,22 @@ def test_objective_reaches_the_swm_cells_only(lt_model, avd_run, tmp_path, capsy
     assert e.value.code == 2 and "--objective" in capsys.readouterr().err
 
 
+def test_done_threshold_reaches_the_multistep_cells_only(lt_model, avd_run, tmp_path, capsys):
+    """--done-threshold sets the multi-step rows' completion test (base and SWM cells, their own
+    folders); the push rows never test completion and keep their cells; a bad value is one line."""
+    cfg = dict(rows=(PUSH, "MS1"), columns=("base", "swm"))
+    plans = {t: im.Plan(tiny_config(tmp_path / "t", lt_model, avd_run, done_threshold=t, **cfg)) for t in (None, 0.5)}
+    for cell in ("eval/MS1/swm", "eval/MS1/base"):
+        assert plans[None].cells[cell].out != plans[0.5].cells[cell].out
+        assert plans[0.5].cells[cell].key["eval"]["done_threshold"] == 0.5
+    for cell in (f"eval/{PUSH}/swm", f"eval/{PUSH}/base"):
+        assert plans[None].cells[cell].out == plans[0.5].cells[cell].out
+    args = ["--root", str(tmp_path / "t"), "--done-threshold", "0.5"]
+    assert load_script().config_from_args(load_script().parser().parse_args(args)).done_threshold == 0.5
+    assert load_script().main(["--root", str(tmp_path / "t"), "--done-threshold", "1.5", "--dry-run"]) == 2
+    assert "--done-threshold" in capsys.readouterr().err
+
+
 # (d) --------------------------------------------------------------------------------------------------
 def test_dry_run_lists_the_cells_and_runs_nothing(lt_model, tmp_path, capsys):
     root = tmp_path / "never"

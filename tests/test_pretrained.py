@@ -139,7 +139,7 @@ def test_the_shipped_models_fit_and_load():
         assert DiffusionPolicy.load(folder).config.task == folder.name[len("policy_"):]
 
 
-def test_default_objective_is_the_papers_for_gradient_over_one_policy_unless_told():
+def test_default_objective_is_the_papers_for_gradient_over_base_policies_unless_told():
     from swmctl.planning.commands import default_objective
 
     assert default_objective("gradient", 1, None, spec_sets_objective=False) == "prob"
@@ -147,15 +147,15 @@ def test_default_objective_is_the_papers_for_gradient_over_one_policy_unless_tol
     assert default_objective("gradient", 1, None, spec_sets_objective=True) is None  # the spec chooses per subgoal
     assert default_objective("mppi", 1, None, spec_sets_objective=False) is None  # MPPI keeps the spec's (logprob)
     assert default_objective("gradient", 0, None, spec_sets_objective=False) is None
-    assert default_objective("gradient", 2, None, spec_sets_objective=False) is None  # one policy per subgoal
+    assert default_objective("gradient", 2, None, spec_sets_objective=False) == "prob"  # one policy per subgoal
 
 
-def test_default_planning_is_best_of_8_gradient_with_one_policy_else_mppi():
+def test_default_planning_is_best_of_8_gradient_with_base_policies_else_mppi():
     from swmctl.planning.commands import default_planning
 
     assert default_planning("auto", None, 1) == ("gradient", 8)
     assert default_planning("auto", None, 0) == ("mppi", 1)
-    assert default_planning("auto", None, 2) == ("mppi", 1)  # one policy per subgoal
+    assert default_planning("auto", None, 2) == ("gradient", 8)  # one policy per subgoal, as the table's multi-step rows
     assert default_planning("gradient", None, 1) == ("gradient", 8)
     assert default_planning("gradient", 1, 1) == ("gradient", 1)  # the paper's setting, one flag away
     assert default_planning("mppi", None, 1) == ("mppi", 1)

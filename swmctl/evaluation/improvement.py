@@ -141,6 +141,9 @@ class TableConfig:
     planner_overrides: dict[str, Any] = field(default_factory=dict)
     proposals: int = 1
     objective: str | None = None  # the SWM column's planning value (None: each subgoal's spec, as --objective)
+    # the multi-step rows' completion threshold, base and SWM columns (None: each spec's, the paper's 0.9);
+    # single-subgoal rows never test completion, so their cells keep their identity
+    done_threshold: float | None = None
     idql_settings: dict[str, Any] = field(default_factory=dict)
     avd_settings: dict[str, Any] = field(default_factory=dict)
     avd_proposals: int = 16
@@ -157,9 +160,11 @@ class TableConfig:
                 raise SwmctlError(f"{name}: unknown {', '.join(bad)}; choose from {', '.join(known)}")
         if self.planner not in ("gradient", "mppi"):
             raise SwmctlError(f"--planner must be gradient or mppi, got {self.planner!r}")
-        from swmctl.planning.spec import check_objective
+        from swmctl.planning.spec import check_done_threshold, check_objective
 
         check_objective(self.objective)
+        if self.done_threshold is not None:
+            check_done_threshold(self.done_threshold, "--done-threshold")
         for name in ("proposals", "avd_proposals", "workers"):
             if getattr(self, name) < 1:
                 raise SwmctlError(f"--{name.replace('_', '-')} must be >= 1")
@@ -321,6 +326,8 @@ class Plan:
         kw, deps = self.agent(row, column)
         common = dict(world=row.world, task=row.task, seeds=tuple(self.cfg.seeds), ood=row.ood,
                       model=model if needs_model else None, max_steps=self.cfg.eval_max_steps)
+        if len(row.policy_tasks) > 1:
+            common["done_threshold"] = self.cfg.done_threshold
         given = [p for p in (common["model"], kw["planner_settings"].get("avd")) if p and p in self.given]
         after = {"after": {d: self.cells[d].key for d in deps}, "files": {p: _modified(p) for p in given}}
         out = self.root / "eval" / row.id / f"{column}_{_digest([EvalConfig(**common, **kw).identity(), after])}"

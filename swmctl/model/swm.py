@@ -306,6 +306,23 @@ class SemanticWorldModel:
         img_idx = torch.zeros(len(ids), dtype=torch.long, device=dev)
         return self.network(feats, img_idx, ids, am, acts, amask), (n, npre, nq)
 
+    def frames_logodds(self, images: np.ndarray, questions: Sequence[str]) -> torch.Tensor:
+        """log p(yes) - log p(not yes) of every question about each of N frames *now* (zero
+        horizon): (N, Q), one encoder pass over the (N, H, W, 3) uint8 frames and one forward pass
+        (a planner that scores predicted frames, such as AVD, asks this once per iteration)."""
+        feats = self.encode_image(images)  # the backbone's own structure (a tensor or a tuple)
+        n, nq, dev = 1 if np.ndim(images) == 3 else len(images), len(questions), self.device
+        ids, am = self.tokenize(questions)
+        length = ids.shape[1]
+        ids = ids.to(dev)[None].expand(n, nq, length).reshape(n * nq, length)
+        am = am.to(dev)[None].expand(n, nq, length).reshape(n * nq, length)
+        img_idx = torch.arange(n, device=dev).repeat_interleave(nq)  # rows ordered (frame, question)
+        acts = torch.zeros(n * nq, 0, self.action_stats.dim, device=dev)
+        logp = self.network(feats, img_idx, ids, am, acts, torch.zeros(n * nq, 0, dtype=torch.bool, device=dev))[
+            "logits"].log_softmax(-1)
+        rest = torch.cat([logp[:, :1], logp[:, 2:]], -1).logsumexp(-1)  # every answer but "yes"
+        return (logp[:, 1] - rest).view(n, nq)
+
     @torch.no_grad()
     def prob_yes(self, image: np.ndarray, actions: np.ndarray | None, questions: Sequence[str]) -> np.ndarray:
         """p(yes) of each question about the state after ``actions`` (T, A); None or T=0 asks about now."""

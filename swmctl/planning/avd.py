@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from swmctl.errors import SwmctlError
 from swmctl.planning.base import PlanResult, register
@@ -50,12 +51,23 @@ class AVDValue(SubgoalValue):
                               self.objective)[0, 0]
         return float((terms.cpu() * self._weights).sum())
 
+    def frame_values(self, frames: np.ndarray) -> torch.Tensor:
+        """:meth:`frame_value` of each of (N, H, W, 3) frames: (N,). One batched model call where
+        the world model has ``frames_logodds`` (SemanticWorldModel does), else one call per frame."""
+        batched = getattr(self.model, "frames_logodds", None)
+        if batched is None:
+            return torch.tensor([self.frame_value(f) for f in frames])
+        z = batched(frames, self.subgoal.questions).cpu()
+        z = torch.where(self._desired.cpu()[None], z, -z)  # log-odds of the desired answer
+        terms = F.logsigmoid(z) if self.objective == "logprob" else torch.sigmoid(z)
+        return (terms * self._weights.cpu().reshape(1, -1)).sum(1)
+
     def __call__(self, actions: torch.Tensor) -> torch.Tensor:
         self.check_candidates(actions)
         self.calls += 1
         self.last_frames = self.predict(actions)
         with torch.no_grad():
-            return torch.tensor([self.frame_value(f) for f in self.last_frames])
+            return self.frame_values(self.last_frames)
 
 
 @register("avd")

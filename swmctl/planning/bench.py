@@ -93,8 +93,9 @@ def bench_speed(model: Any, world: str, task: str, repeats: int = 5, horizon: in
     settings = {"mppi": {"iterations": 8, "samples": 16}, "gradient": defaults_for(world),
                 "avd": {"iterations": 10, "samples": 16}}
     proposal = np.zeros((horizon, value.action_dim), np.float32)
+    avd = avd if avd is not None else default_avd(world, horizon)
     for name, kw in settings.items():
-        extra = {"avd": avd if avd is not None else default_avd(world, horizon)} if name == "avd" else {}
+        extra = {"avd": avd} if name == "avd" else {}
         planner = get_planner(name, **kw, **extra)
         prop = proposal if name == "gradient" else None
         calls: list[int] = []
@@ -132,4 +133,25 @@ def bench_speed(model: Any, world: str, task: str, repeats: int = 5, horizon: in
     out["scoring"] = {"rows": int(a.numel()), "batched_s": t_batched, "naive_s": t_naive,
                       "naive_calls": int(a.numel()), "speedup": t_naive / t_batched,
                       "max_abs_diff": float((a - b).abs().max())}
+    out["avd_iteration"] = _avd_iteration(model, avd, frame, goal, cands, repeats)
     return out
+
+
+def _avd_iteration(model: Any, avd: Any, frame: np.ndarray, goal: Any, cands: torch.Tensor,
+                   repeats: int) -> dict[str, Any]:
+    """One AVD-MPPI iteration split in two: predicting the candidates' frames (one batched DDIM
+    pass), and the world model's value of the predicted frames, as one batched call against one
+    call per frame (side by side)."""
+    from swmctl.planning.avd import AVDValue
+
+    value = AVDValue(avd, model, frame, goal, cands.shape[1], seed=0)
+    predict_s, _ = _median_time(lambda: value.predict(cands), repeats)
+    frames = value.predict(cands)
+    with torch.no_grad():
+        batched_s, _ = _median_time(lambda: value.frame_values(frames), repeats)
+        per_frame_s, _ = _median_time(lambda: [value.frame_value(f) for f in frames], max(1, repeats // 2))
+        a = value.frame_values(frames)
+        b = torch.tensor([value.frame_value(f) for f in frames])
+    return {"candidates": int(len(cands)), "predict_s": predict_s, "value_batched_s": batched_s,
+            "value_per_frame_s": per_frame_s, "speedup": per_frame_s / batched_s,
+            "max_abs_diff": float((a - b).abs().max())}

@@ -131,21 +131,22 @@ POLICY_GRADIENT_OBJECTIVE = "prob"
 def default_objective(planner: str | None, n_policies: int, objective: str | None,
                       spec_sets_objective: bool) -> str | None:
     """What an omitted ``--objective`` means: the paper's sum of W p when gradient ascent refines
-    one base policy's samples, unless the task spec chooses per subgoal; else None (each
-    subgoal's spec, logprob unless it says otherwise). A given ``--objective`` always wins."""
-    if objective is None and planner == "gradient" and n_policies == 1 and not spec_sets_objective:
+    base-policy samples (one policy, or one per subgoal), unless the task spec chooses per subgoal;
+    else None (each subgoal's spec, logprob unless it says otherwise). A given ``--objective``
+    always wins."""
+    if objective is None and planner == "gradient" and n_policies >= 1 and not spec_sets_objective:
         return POLICY_GRADIENT_OBJECTIVE
     return objective
 
 
 def default_planning(planner: str | None, proposals: int | None, n_policies: int) -> tuple[str | None, int]:
-    """What ``--planner auto`` and an omitted ``--proposals`` mean: with one base policy
-    proposing, gradient ascent from the best of 8 of its samples; otherwise (no policy, or one
-    per subgoal) MPPI, and one proposal."""
+    """What ``--planner auto`` and an omitted ``--proposals`` mean: with a base policy proposing
+    (one, or one per subgoal of a multi-step task, switched with the subgoal), gradient ascent
+    from the best of 8 of its samples; without one, MPPI and one proposal."""
     if planner == AUTO_PLANNER:
-        planner = "gradient" if n_policies == 1 else "mppi"
+        planner = "gradient" if n_policies >= 1 else "mppi"
     if proposals is None:
-        proposals = DEFAULT_POLICY_PROPOSALS if planner == "gradient" and n_policies == 1 else 1
+        proposals = DEFAULT_POLICY_PROPOSALS if planner == "gradient" and n_policies >= 1 else 1
     return planner, proposals
 
 
@@ -162,8 +163,8 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
         raise SwmctlError("swmctl eval needs --task TASK")
     # --policy once: one base policy; once per subgoal of a multi-step task: switched with the subgoal
     policies = [] if policy is None else [policy] if isinstance(policy, (str, Path)) else list(policy)
-    if len(policies) > 1 and (proposals not in (None, 1) or planner == "idql"):
-        raise SwmctlError("one --policy per subgoal goes with --proposals 1 and a planner other than idql")
+    if len(policies) > 1 and planner == "idql":
+        raise SwmctlError("--planner idql takes one --policy (an IDQL run), not one per subgoal")
     check_chunk_options(horizon, subchunk, execute)
     from swmctl.planning.spec import check_objective
 
@@ -191,7 +192,7 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
     policy = resolved[0] if len(resolved) == 1 else None
     subgoal_policies = tuple(str(p) for p in resolved) if len(resolved) > 1 else ()
     world = _world_of(ckpt, resolved[0] if resolved else None)
-    if planner == "gradient" and n_policies == 1 and objective is None:
+    if planner == "gradient" and n_policies >= 1 and objective is None:
         from swmctl.planning.spec import load_task_spec
 
         spec_sets = any(g.objective for g in load_task_spec(world, task).subgoals)
@@ -386,4 +387,9 @@ def run_bench_speed(model: Path | None, world: str, task: str | None, repeats: i
                   f"one call per row {sc['naive_s'] * 1e3:.1f} ms -> {sc['speedup']:.1f}x faster batched "
                   f"(max |difference| {sc['max_abs_diff']:.1e}); model {res['parameters'] / 1e6:.2f} M parameters",
                   highlight=False)
+    av = res["avd_iteration"]
+    console.print(f"one AVD iteration ({av['candidates']} candidates): predicting the frames {av['predict_s']:.3f} s; "
+                  f"the world model on them {av['value_batched_s']:.3f} s in one call, {av['value_per_frame_s']:.3f} s "
+                  f"one frame per call -> {av['speedup']:.1f}x faster batched (max |difference| "
+                  f"{av['max_abs_diff']:.1e})", highlight=False)
     return res

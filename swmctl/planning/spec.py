@@ -77,12 +77,17 @@ class Subgoal:
     def weights(self) -> np.ndarray:
         return np.array([t.weight for t in self.terms], dtype=np.float32)
 
-    def is_done(self, p_yes_now: np.ndarray) -> bool:
-        """Completion test on zero-horizon p(yes) of ``questions`` (one value per term)."""
+    def done_score(self, p_yes_now: np.ndarray) -> float:
+        """The least zero-horizon p(desired answer) over the done-test terms: the subgoal counts as
+        done when it exceeds ``done_threshold`` (``p_yes_now``: one p(yes) per term)."""
         p = np.asarray(p_yes_now, dtype=np.float64)
         p_desired = np.where(self.desired, p, 1.0 - p)
         mask = np.array([t.done for t in self.terms])
-        return bool((p_desired[mask] > self.done_threshold).all())
+        return float(p_desired[mask].min())
+
+    def is_done(self, p_yes_now: np.ndarray) -> bool:
+        """Completion test on zero-horizon p(yes) of ``questions`` (one value per term)."""
+        return self.done_score(p_yes_now) > self.done_threshold
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ from swmctl.policies.ema import EMA
 from swmctl.policies.idql import IDQLConfig, IDQLPolicy, expectile_loss, polyak_update, td_target
 from swmctl.policies.idql_data import Transitions, build_transitions, world_episodes
 from swmctl.policies.normalize import MinMaxNormalizer, PolicyNormalization
-from swmctl.policies.train import (LOG, ONLINE, SPLIT, STATE, _keys_json, _ProgressBar, _stop_requests,
+from swmctl.policies.train import (LOG, ONLINE, SPLIT, STATE, _keys_json, _ProgressBar, _stop_requests, aux_batch,
                                    held_out_loss, lr_factor, make_batch, open_run_folder, val_indices)
 from swmctl.policies.windows import PolicyData, load_policy_data, resumed_split, split_episodes
 from swmctl.utils.io import atomic_path, write_json_atomic
@@ -108,13 +108,14 @@ def held_out_critic(agent: IDQLPolicy, data: PolicyData, tr: Transitions, cfg: I
             "val_q_other": float(q[~succ].mean()) if (~succ).any() else None}
 
 
-def _fresh_config(world: str, task: str, cfg: IDQLTrainConfig, state_dim: int) -> IDQLConfig:
+def _fresh_config(world: str, task: str, cfg: IDQLTrainConfig, state_dim: int, aux_dim: int) -> IDQLConfig:
     spec = world_spec(world)
     pcfg = PolicyConfig.from_dict({**PolicyConfig(image_size=spec.image_size, horizon=8).to_dict(), **cfg.model,
                                    "world": world, "task": task, "source_image_size": spec.source_image_size,
                                    "action_dim": spec.action_dim, "action_low": spec.action_low,
                                    "action_high": spec.action_high,
-                                   "state_keys": spec.state_keys if cfg.use_state else (), "state_dim": state_dim})
+                                   "state_keys": spec.state_keys if cfg.use_state else (), "state_dim": state_dim,
+                                   "aux_state_keys": tuple(cfg.aux_state_keys), "aux_dim": aux_dim})
     icfg = IDQLConfig(pcfg, cfg.critic_hidden, cfg.critic_layers, cfg.num_samples)
     icfg.check()
     return icfg
@@ -137,6 +138,9 @@ def train_idql(data_dirs: Sequence[str | os.PathLike], task: str, out_dir: str |
         saved = IDQLPolicy.load(last_dir)
         if saved.config.policy.task != task or saved.config.policy.world != world:
             raise SwmctlError(f"{out} is an IDQL run for {saved.config.policy.task!r}, not {task!r}")
+        if tuple(saved.config.policy.aux_state_keys) != tuple(cfg.aux_state_keys):
+            raise SwmctlError(f"{out} was trained with aux_state_keys {list(saved.config.policy.aux_state_keys)}, "
+                              f"not {list(cfg.aux_state_keys)}; resume with the same keys or choose another --out")
         train_keys, val_keys = resumed_split(last_dir / SPLIT, keys)
     else:
         train_keys, val_keys = split_episodes(keys, cfg.val_episodes, cfg.seed)
@@ -145,8 +149,11 @@ def train_idql(data_dirs: Sequence[str | os.PathLike], task: str, out_dir: str |
         {**PolicyConfig(image_size=spec.image_size).to_dict(), **cfg.model}).image_size)
     horizon = saved.config.policy.horizon if saved else int(cfg.model.get("horizon", 8))
     obs_steps = saved.config.policy.obs_steps if saved else int(cfg.model.get("obs_steps", 2))
-    train_data = load_policy_data(train_keys, pol_image, state_keys, obs_steps, horizon)
-    val_data = load_policy_data(val_keys, pol_image, state_keys, obs_steps, horizon)
+    # the base policy's auxiliary target (aux_state_keys), so the behaviour policy gets the base's recipe
+    aux_keys = tuple(cfg.aux_state_keys)
+    train_data, val_data = (load_policy_data(k, pol_image, state_keys, obs_steps, horizon, aux_keys=aux_keys)
+                            for k in (train_keys, val_keys))
+    aux_norm = MinMaxNormalizer.fit(train_data.aux) if train_data.aux is not None else None
     train_tr = build_transitions(train_data, [by_key[k] for k in train_keys], horizon)
     val_tr = build_transitions(val_data, [by_key[k] for k in val_keys], horizon)
     if not len(train_tr):
@@ -157,7 +164,8 @@ def train_idql(data_dirs: Sequence[str | os.PathLike], task: str, out_dir: str |
     else:
         norm = PolicyNormalization(MinMaxNormalizer.fit(train_data.actions),
                                    MinMaxNormalizer.fit(train_data.states) if state_keys else None)
-        icfg = _fresh_config(world, task, cfg, int(train_data.states.shape[1]))
+        icfg = _fresh_config(world, task, cfg, int(train_data.states.shape[1]),
+                             int(train_data.aux.shape[1]) if train_data.aux is not None else 0)
     torch.manual_seed(cfg.seed)
     agent = IDQLPolicy.build(icfg, norm)
     for m in agent.modules().values():
@@ -205,7 +213,7 @@ def train_idql(data_dirs: Sequence[str | os.PathLike], task: str, out_dir: str |
     budget = cfg.max_minutes * 60
     t_start = time.perf_counter()
     step0 = step  # a resumed run's rate counts this process's steps only
-    window: dict[str, list[float]] = {"bc_loss": [], "v_loss": [], "q_loss": []}
+    window: dict[str, list[float]] = {"bc_loss": [], "v_loss": [], "q_loss": [], "aux_loss": []}
     record: dict[str, Any] = {}
     saved_step = step
 
@@ -236,12 +244,15 @@ def train_idql(data_dirs: Sequence[str | os.PathLike], task: str, out_dir: str |
             # behaviour cloning on every window (the behaviour policy models all of the data)
             idx = torch.randint(0, n_train, (cfg.batch_size,), generator=gen).numpy()
             frames, states, actions = make_batch(train_data, idx, norm, use_state, device, cfg.random_shift, gen)
-            bc = agent.behaviour.loss(frames, states, actions, gen, noise_samples=cfg.noise_samples, network=actor)
+            aux_target = aux_batch(train_data, idx, aux_norm, device) if aux_norm is not None else None
+            bc, aux_loss = agent.behaviour.loss_terms(frames, states, actions, gen, noise_samples=cfg.noise_samples,
+                                                      network=actor, aux_target=aux_target)
+            actor_loss = bc if aux_loss is None else bc + cfg.aux_weight * aux_loss
             # IQL on the labelled transitions
             cidx = torch.randint(0, len(train_tr), (cfg.critic_batch_size,), generator=gen).numpy()
             b = critic_batch(train_data, train_tr, cidx, norm, use_state, device)
             v_loss, q_loss = critic_losses(agent, b, cfg.gamma, cfg.expectile)
-            for name, loss, params in (("actor", bc, actor.parameters()), ("v", v_loss, agent.v.parameters()),
+            for name, loss, params in (("actor", actor_loss, actor.parameters()), ("v", v_loss, agent.v.parameters()),
                                        ("q", q_loss, agent.q.parameters())):
                 opts[name].zero_grad(set_to_none=True)
                 loss.backward()
@@ -251,8 +262,9 @@ def train_idql(data_dirs: Sequence[str | os.PathLike], task: str, out_dir: str |
             polyak_update(agent.q_target, agent.q, cfg.tau)
             ema.update(actor)
             step += 1
-            for k, v in (("bc_loss", bc), ("v_loss", v_loss), ("q_loss", q_loss)):
-                window[k].append(v.item())
+            for k, v in (("bc_loss", bc), ("v_loss", v_loss), ("q_loss", q_loss), ("aux_loss", aux_loss)):
+                if v is not None:
+                    window[k].append(v.item())
             elapsed = elapsed0 + time.perf_counter() - t_start
             rec = {"step": step, "elapsed_s": elapsed, "loss": window["bc_loss"][-1],
                    "samples_per_s": (step - step0) * cfg.batch_size / max(time.perf_counter() - t_start, 1e-9),

@@ -107,7 +107,7 @@ def block_set_for(task: Task | None, ood: bool) -> str:
     return set_name
 
 
-def _test_gap(g: Subgoal, names: tuple[str, ...], peg_xy: np.ndarray, block_xy: np.ndarray) -> float:
+def subgoal_gap(g: Subgoal, names: tuple[str, ...], peg_xy: np.ndarray, block_xy: np.ndarray) -> float:
     """The paper's success test of one subgoal as a signed distance (metres): negative when it
     passes; else how far the tested distance still has to shrink (reach, push) or grow (separate,
     the closest avoid block)."""
@@ -124,14 +124,14 @@ def _test_gap(g: Subgoal, names: tuple[str, ...], peg_xy: np.ndarray, block_xy: 
 
 def subgoal_done(g: Subgoal, names: tuple[str, ...], peg_xy: np.ndarray, block_xy: np.ndarray) -> bool:
     """The paper's success test of one subgoal on a state (strict: at the threshold it fails)."""
-    return _test_gap(g, names, peg_xy, block_xy) < 0
+    return subgoal_gap(g, names, peg_xy, block_xy) < 0
 
 
 def subgoal_to_go(g: Subgoal, names: tuple[str, ...], peg_xy: np.ndarray, block_xy: np.ndarray) -> float:
     """How far (metres) a state is from passing :func:`subgoal_done`: 0 when it passes (or sits at
     the threshold itself), else the gap. A failed episode's final value tells a near miss from a
     wrong push."""
-    return max(_test_gap(g, names, peg_xy, block_xy), 0.0)
+    return max(subgoal_gap(g, names, peg_xy, block_xy), 0.0)
 
 
 @dataclass
