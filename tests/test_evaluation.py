@@ -257,6 +257,19 @@ def test_failures_distance_to_go_is_tracked_per_subgoal_and_summarised():
     assert to_go_summary(recs[3:]) == {}
 
 
+def test_whole_time_per_chunk_is_summarised_over_the_records_that_have_it(tiny_model):
+    from swmctl.evaluation.runner import summarize
+
+    recs = [{"seed": 1, "success": True, "steps": 8, "plans": 2, "plan_s": 0.2, "wall_s": 1.0, "decisions": 2,
+             "act_s": 0.5},
+            {"seed": 2, "success": False, "steps": 8, "plans": 2, "plan_s": 0.2, "wall_s": 1.0},  # written before
+            {"seed": 3, "success": False, "steps": 8, "plans": 0, "plan_s": 0.0, "wall_s": 1.0, "decisions": 2,
+             "act_s": 0.3}]
+    agg = summarize(_cfg(tiny_model), recs, 1.0)["aggregated"]
+    assert agg["plan_s_per_chunk"] == pytest.approx(0.1) and agg["decide_s_per_chunk"] == pytest.approx(0.2)
+    assert summarize(_cfg(tiny_model), recs[1:2], 1.0)["aggregated"]["decide_s_per_chunk"] is None
+
+
 def test_eval_records_the_distance_to_go_and_rejects_a_torn_one(tiny_model, tmp_path):
     out = tmp_path / "ev"
     info = evaluate(_cfg(tiny_model, seeds=(6000,)), out)

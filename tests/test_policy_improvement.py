@@ -78,6 +78,9 @@ def test_table_resumes_without_redoing_finished_cells(lt_model, avd_run, tmp_pat
         assert cell["episodes"] == 1 and 0 <= cell["pc_success"] <= 100 and len(cell["ci95"]) == 2
     assert cells["swm"]["plan_s_per_chunk"] > 0 and cells["avd"]["plan_s_per_chunk"] > 0
     assert cells["base"]["plan_s_per_chunk"] is None
+    # the whole time per chunk: at least the planner's; IDQL (no planner) and the base have it too
+    assert all(c["decide_s_per_chunk"] > 0 for c in cells.values())
+    assert cells["swm"]["decide_s_per_chunk"] >= cells["swm"]["plan_s_per_chunk"]
     assert table["rows"][0]["base_policies"][0]["steps"] == 2
     assert table["swm_planner"]["settings"]["langtable"] == {"iterations": 1, "lr": 0.02, "clip": 1.0}
     assert table["cells"] == {"done": 8}  # 2 collections, base policy, IDQL, 4 evaluations (AVD given)

@@ -339,7 +339,8 @@ class Plan:
         def work() -> dict[str, Any]:
             info = evaluate(ecfg, out, workers=self.cfg.workers, videos=self.cfg.videos)
             agg = info["aggregated"]
-            return {k: agg[k] for k in ("episodes", "successes", "pc_success", "ci95", "plan_s_per_chunk", "eval_ep_s",
+            return {k: agg[k] for k in ("episodes", "successes", "pc_success", "ci95", "plan_s_per_chunk",
+                                        "decide_s_per_chunk", "eval_ep_s",
                                         "first_subgoal_done", "subgoal_switches", "premature_switches", "failures_to_go")
                     if k in agg}
 
@@ -475,7 +476,10 @@ def entry_text(cell: dict[str, Any]) -> str:
     if status != "done":
         return {"n/a": "–", "blocked": cell.get("missing", status)}.get(status, status)
     lo, hi = cell["ci95"]
-    plan_s = "" if cell.get("plan_s_per_chunk") is None else f", {cell['plan_s_per_chunk']:.2f} s"
+    plan, decide = cell.get("plan_s_per_chunk"), cell.get("decide_s_per_chunk")
+    plan_s = "" if plan is None else f", {plan:.2f} s"
+    if decide is not None:  # the agent's whole time per chunk, proposals included
+        plan_s = f", {decide:.2f} s" if plan is None else f"{plan_s} ({decide:.2f} s in all)"
     return f"{cell['pc_success']:.0f}% [{lo:.0f}, {hi:.0f}] {cell['successes']}/{cell['episodes']}{plan_s}"
 
 
@@ -529,7 +533,8 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
 def table_markdown(t: dict[str, Any]) -> str:
     cols = t["columns"]
     lines = [f"# Policy improvement: success over {t['episodes_per_cell']} seeds ({t['seeds']})", "",
-             "Each cell: success % [95% Wilson interval] successes/episodes, plan seconds per chunk.", ""]
+             "Each cell: success % [95% Wilson interval] successes/episodes, plan seconds per chunk (in brackets: "
+             "the agent's whole time per chunk, proposals and completion test included; IDQL shows that alone).", ""]
     for group, title in GROUP_TITLES.items():
         rows = [r for r in t["rows"] if r["group"] == group]
         if not rows:

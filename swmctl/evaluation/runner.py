@@ -187,7 +187,8 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
                 break
     st = agent.stats
     rec = {"seed": int(seed), "success": bool(success), "steps": steps, "plans": st.plans,
-           "plan_s": round(st.plan_seconds, 4), "model_calls": st.model_calls,
+           "plan_s": round(st.plan_seconds, 4), "decisions": st.decisions, "act_s": round(st.act_seconds, 4),
+           "model_calls": st.model_calls,
            "mean_value_gain": float(np.mean(st.value_gain)) if st.value_gain else None,
            "subgoal_reached": agent.subgoal_index, "subgoal_switch_steps": st.subgoal_switches,
            "wall_s": round(time.perf_counter() - t0, 3)}
@@ -309,6 +310,8 @@ def summarize(cfg: EvalConfig, records: list[dict[str, Any]], eval_s: float) -> 
     k = sum(r["success"] for r in records)
     lo, hi = wilson_interval(k, n)
     plans = sum(r["plans"] for r in records)
+    timed = [r for r in records if r.get("decisions")]  # records written before act_s existed lack it
+    decisions = sum(r["decisions"] for r in timed)
     return {
         "config": {**cfg.identity(), "seeds": list(cfg.seeds)},
         "per_episode": sorted(records, key=lambda r: r["seed"]),
@@ -321,6 +324,8 @@ def summarize(cfg: EvalConfig, records: list[dict[str, Any]], eval_s: float) -> 
             # eval_ep_s is the mean episode time over all episodes, so it survives resuming
             "eval_s": round(eval_s, 2), "eval_ep_s": round(sum(r["wall_s"] for r in records) / n, 3) if n else None,
             "plan_s_per_chunk": round(sum(r["plan_s"] for r in records) / plans, 4) if plans else None,
+            # everything the agent does per chunk (proposals, completion test, plan): IDQL's whole cost
+            "decide_s_per_chunk": round(sum(r["act_s"] for r in timed) / decisions, 4) if decisions else None,
         },
     }
 

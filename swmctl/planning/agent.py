@@ -11,6 +11,7 @@ without planning (``planner=None`` with a world model, which still judges the su
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol, Sequence
 
@@ -64,6 +65,10 @@ class AgentStats:
     model_calls: int = 0
     value_gain: list[float] = field(default_factory=list)  # V(plan) - V(proposal) where a proposal exists
     subgoal_switches: list[int] = field(default_factory=list)  # step at which each subgoal was judged done
+    # every act() call chooses one chunk; its whole time (image encoding, completion test, proposals,
+    # plan) is what a chunk costs, where plan_seconds counts the planner alone
+    decisions: int = 0
+    act_seconds: float = 0.0
 
 
 class PlanningAgent:
@@ -129,6 +134,7 @@ class PlanningAgent:
         With a world model the subgoals are judged first (zero-horizon answers), so the proposer of
         the subgoal that is current now proposes; without a planner its first proposal is executed.
         """
+        t0 = time.perf_counter()
         features = None
         if self.model is not None and (self.planner is not None or len(self.spec.subgoals) > 1):
             with torch.no_grad():
@@ -157,4 +163,6 @@ class PlanningAgent:
             plan = result.actions
         self.previous = plan
         self.steps += self.execute
+        self.stats.decisions += 1
+        self.stats.act_seconds += time.perf_counter() - t0
         return plan[: self.execute]

@@ -325,7 +325,8 @@ def _world_of(ckpt: Path | None, policy: Path | None) -> str:
 
 def print_eval_table(infos: Sequence[dict[str, Any]], title: str = "eval") -> None:
     table = Table(title=title)
-    for col in ("task", "ood", "agent", "success", "95% CI (Wilson)", "episodes", "s/chunk", "s/episode"):
+    # s/chunk: the planner's time; in all: everything the agent does per chunk (proposals included)
+    for col in ("task", "ood", "agent", "success", "95% CI (Wilson)", "episodes", "s/chunk", "in all", "s/episode"):
         table.add_column(col)
     for info in infos:
         c, a = info["config"], info["aggregated"]
@@ -335,6 +336,7 @@ def print_eval_table(infos: Sequence[dict[str, Any]], title: str = "eval") -> No
         table.add_row(c["task"], "yes" if c["ood"] else "no", agent, f"{a['pc_success']:.1f}%",
                       f"[{lo:.1f}, {hi:.1f}]", str(a["episodes"]),
                       "-" if a["plan_s_per_chunk"] is None else f"{a['plan_s_per_chunk']:.3f}",
+                      "-" if a.get("decide_s_per_chunk") is None else f"{a['decide_s_per_chunk']:.3f}",
                       "-" if a["eval_ep_s"] is None else f"{a['eval_ep_s']:.1f}")
     console.print(table)
     for info in infos:
