@@ -6,12 +6,13 @@ answer) above ``done_threshold`` (the paper's 0.9; ``swmctl eval --done-threshol
 it). Too high and the agent never moves on; too low and it moves on before the push is done.
 This benchmark measures both on the scripted oracle's episodes, where the truth is known:
 
-1. run the task oracle from each seed; every ``--every`` steps (and at the reset frame), ask the
+1. run the task oracle from each seed; every ``--every`` steps (from the reset frame on, and at
+   the episode's last frame), ask the
    model each non-final subgoal's questions with no actions and take its done score (the least
    p(desired) over the done-test terms, :meth:`swmctl.planning.spec.Subgoal.done_score`);
 2. the truth is the env's success test of that subgoal on the privileged state at that frame
    (:func:`swmctl.envs.langtable.tasks.subgoal_done`, e.g. push: centres closer than 7.5 cm);
-3. report, per subgoal: the frame-level ranking AUC of the score against the truth, the median
+3. report, over all traced subgoals and per task: the frame-level ranking AUC of the score against the truth, the median
    score on done and not-done frames, and for each threshold the share of done / not-done frames
    that pass (true / false positives) and, per episode, whether the first passing frame comes
    before the subgoal is done (a premature switch), never while it is done (a missed switch), or

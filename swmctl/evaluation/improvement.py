@@ -534,7 +534,8 @@ def table_markdown(t: dict[str, Any]) -> str:
     cols = t["columns"]
     lines = [f"# Policy improvement: success over {t['episodes_per_cell']} seeds ({t['seeds']})", "",
              "Each cell: success % [95% Wilson interval] successes/episodes, plan seconds per chunk (in brackets: "
-             "the agent's whole time per chunk, proposals and completion test included; IDQL shows that alone).", ""]
+             "the agent's whole time per chunk, proposals and completion test included; the base and IDQL, "
+             "which do not plan, show that alone).", ""]
     for group, title in GROUP_TITLES.items():
         rows = [r for r in t["rows"] if r["group"] == group]
         if not rows:
