@@ -42,7 +42,8 @@ from swmctl.envs.langtable.oracles import TaskOracle
 from swmctl.envs.langtable.tasks import parse_task, subgoal_gap
 from swmctl.errors import SwmctlError
 from swmctl.evaluation.envs import make_eval_env
-from swmctl.planning.spec import load_task_spec
+from swmctl.planning.agent import zero_horizon_p_yes
+from swmctl.planning.spec import check_done_threshold, load_task_spec
 
 MULTISTEP_TASKS = (  # the policy-improvement table's multi-step rows MS1..MS4
     "push_red_pentagon_to_blue_moon_then_yellow_pentagon_to_red_moon",
@@ -143,19 +144,17 @@ def trace_episode(model: Any, task: str, seed: int, every: int, max_steps: int |
         traces = [SubgoalTrace(task, seed, i) for i in range(len(spec.subgoals) - 1)]
         oracle = TaskOracle()
         oracle.reset(info, np.random.default_rng(seed))
-        no_actions = torch.zeros(1, 0, len(model.action_stats.low))
         step, done = 0, False
         while True:
             if step % every == 0 or done:
                 with torch.no_grad():
                     features = model.encode_image(frame)
-                    for tr in traces:
-                        g = spec.subgoals[tr.subgoal]
-                        p = model.score(None, no_actions, g.questions, [0], image_features=features)[0, 0]
-                        tr.steps.append(step)
-                        tr.scores.append(g.done_score(p.cpu().numpy()))
-                        tr.gaps.append(subgoal_gap(goals[tr.subgoal], names, np.asarray(info["peg_xy"]),
-                                                   np.asarray(info["block_xy"])))
+                for tr in traces:  # the agent's own completion test (PlanningAgent._advance_subgoals)
+                    g = spec.subgoals[tr.subgoal]
+                    tr.steps.append(step)
+                    tr.scores.append(g.done_score(zero_horizon_p_yes(model, g.questions, features)))
+                    tr.gaps.append(subgoal_gap(goals[tr.subgoal], names, np.asarray(info["peg_xy"]),
+                                               np.asarray(info["block_xy"])))
             if done:
                 return traces
             frame, _, terminated, truncated, info = env.step(oracle.act(info))
@@ -184,9 +183,9 @@ def parse_thresholds(text: str) -> list[float]:
         values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise SwmctlError(f"--thresholds {text!r}: give comma-separated numbers in (0, 1)") from None
-    if not values or not all(0 < v < 1 for v in values):
+    if not values:
         raise SwmctlError(f"--thresholds {text!r}: give comma-separated numbers in (0, 1)")
-    return sorted(set(values))
+    return sorted({check_done_threshold(v, "--thresholds") for v in values})
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

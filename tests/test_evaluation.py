@@ -281,6 +281,13 @@ def test_eval_records_the_distance_to_go_and_rejects_a_torn_one(tiny_model, tmp_
     path.write_text(json.dumps({**rec, "to_go_m": {"start": 0.1, "best": -1, "final": 0.0}}))
     with pytest.raises(SwmctlError, match="to_go_m"):
         evaluate(_cfg(tiny_model, seeds=(6000,)), out)
+    # the per-chunk timing: optional (older records lack it), checked when present
+    assert rec["decisions"] >= 1 and rec["act_s"] > 0
+    path.write_text(json.dumps({**rec, "act_s": "slow"}))
+    with pytest.raises(SwmctlError, match="act_s"):
+        evaluate(_cfg(tiny_model, seeds=(6000,)), out)
+    path.write_text(json.dumps({k: v for k, v in rec.items() if k not in ("decisions", "act_s")}))
+    assert evaluate(_cfg(tiny_model, seeds=(6000,)), out)["aggregated"]["decide_s_per_chunk"] is None
 
 
 def test_done_threshold_overrides_every_subgoal_and_is_checked(tiny_model, tmp_path):

@@ -78,6 +78,11 @@ class Row:
         return self.label + ("_ood" if self.ood else "")
 
     @property
+    def multistep(self) -> bool:
+        """Several subgoals, switched by the world model's completion test."""
+        return bool(self.subtasks)
+
+    @property
     def policy_tasks(self) -> tuple[str, ...]:
         """The tasks whose base policies propose (one per subgoal for a multi-step row)."""
         return self.subtasks or (self.task,)
@@ -320,13 +325,13 @@ class Plan:
         if column not in row.columns:
             return Entry(row, column, note="n/a")
         model = self.models.get(row.world)
-        needs_model = column in ("swm", "avd") or (column == "base" and len(row.policy_tasks) > 1)
+        needs_model = column in ("swm", "avd") or (column == "base" and row.multistep)
         if needs_model and not model:
             return Entry(row, column, note=f"no world model (--model-{row.world})")
         kw, deps = self.agent(row, column)
         common = dict(world=row.world, task=row.task, seeds=tuple(self.cfg.seeds), ood=row.ood,
                       model=model if needs_model else None, max_steps=self.cfg.eval_max_steps)
-        if len(row.policy_tasks) > 1:
+        if row.multistep:
             common["done_threshold"] = self.cfg.done_threshold
         given = [p for p in (common["model"], kw["planner_settings"].get("avd")) if p and p in self.given]
         after = {"after": {d: self.cells[d].key for d in deps}, "files": {p: _modified(p) for p in given}}

@@ -17,6 +17,11 @@ FIELDS: dict[str, tuple[tuple[type, ...], str]] = {
     "plan_s": ((int, float), "a number"),
     "wall_s": ((int, float), "a number"),
 }
+# fields that records written before they existed lack; when present, checked like the others
+OPTIONAL_FIELDS: dict[str, tuple[tuple[type, ...], str]] = {
+    "decisions": ((int,), "an integer"),
+    "act_s": ((int, float), "a number"),
+}
 
 
 def objective_label(config: dict[str, Any]) -> str:
@@ -30,7 +35,7 @@ def load_episode_record(path: Path) -> dict[str, Any]:
     hint = "; delete it to run that episode again"
     if not isinstance(rec, dict):
         raise SwmctlError(f"{path} must be a JSON object{hint}")
-    for k, (types, desc) in FIELDS.items():
+    for k, (types, desc) in [*FIELDS.items(), *((k, t) for k, t in OPTIONAL_FIELDS.items() if k in rec)]:
         v = rec.get(k)
         if k not in rec or not isinstance(v, types) or (isinstance(v, bool) and bool not in types):
             raise SwmctlError(f"{path}: field {k!r} must be {desc}, got {v!r}{hint}")

@@ -263,9 +263,7 @@ class SemanticWorldModel:
         without the rounding of ``log(1 - p)`` when p is close to 1 (a planner's log-value needs it).
         """
         logits, shape = self._answer_logits(image, candidates, questions, prefix_lengths, image_features)
-        logp = logits.log_softmax(-1)
-        rest = torch.cat([logp[:, :1], logp[:, 2:]], -1).logsumexp(-1)  # every answer but "yes"
-        return (logp[:, 1] - rest).view(shape)
+        return _yes_logodds(logits).view(shape)
 
     def _answer_logits(self, image: np.ndarray | None, candidates: torch.Tensor, questions: Sequence[str],
                        prefix_lengths: Sequence[int] | None,
@@ -318,10 +316,8 @@ class SemanticWorldModel:
         am = am.to(dev)[None].expand(n, nq, length).reshape(n * nq, length)
         img_idx = torch.arange(n, device=dev).repeat_interleave(nq)  # rows ordered (frame, question)
         acts = torch.zeros(n * nq, 0, self.action_stats.dim, device=dev)
-        logp = self.network(feats, img_idx, ids, am, acts, torch.zeros(n * nq, 0, dtype=torch.bool, device=dev))[
-            "logits"].log_softmax(-1)
-        rest = torch.cat([logp[:, :1], logp[:, 2:]], -1).logsumexp(-1)  # every answer but "yes"
-        return (logp[:, 1] - rest).view(n, nq)
+        out = self.network(feats, img_idx, ids, am, acts, torch.zeros(n * nq, 0, dtype=torch.bool, device=dev))
+        return _yes_logodds(out["logits"]).view(n, nq)
 
     @torch.no_grad()
     def prob_yes(self, image: np.ndarray, actions: np.ndarray | None, questions: Sequence[str]) -> np.ndarray:
@@ -331,6 +327,14 @@ class SemanticWorldModel:
             raise SwmctlError(f"actions must have shape (T, {self.action_stats.dim}), got {a.shape}")
         self.network.eval()
         return self.score(image, torch.from_numpy(a)[None], questions)[0, 0].float().cpu().numpy()
+
+
+def _yes_logodds(logits: torch.Tensor) -> torch.Tensor:
+    """log p(yes) - log p(not yes) of (R, C) answer logits (class 1 is "yes"), computed in log
+    space so that p close to 1 keeps its precision."""
+    logp = logits.log_softmax(-1)
+    rest = torch.cat([logp[:, :1], logp[:, 2:]], -1).logsumexp(-1)  # every answer but "yes"
+    return logp[:, 1] - rest
 
 
 def model_card(model: SemanticWorldModel, info: dict[str, Any]) -> str:

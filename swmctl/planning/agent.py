@@ -71,6 +71,14 @@ class AgentStats:
     act_seconds: float = 0.0
 
 
+def zero_horizon_p_yes(model: Scorer, questions: Sequence[str], features: Any) -> np.ndarray:
+    """p(yes) of each question about the current frame (no actions), from its ``encode_image``
+    features: what the completion test of a subgoal reads."""
+    no_actions = torch.zeros(1, 0, len(model.action_stats.low))
+    with torch.no_grad():
+        return model.score(None, no_actions, questions, [0], image_features=features)[0, 0].cpu().numpy()
+
+
 class PlanningAgent:
     """Acts in an env by planning with a world model (``planner=None``: the proposer acts alone).
 
@@ -105,13 +113,9 @@ class PlanningAgent:
             self.proposer.reset()
 
     def _advance_subgoals(self, features: torch.Tensor) -> None:
-        no_actions = torch.zeros(1, 0, len(self.model.action_stats.low))
         while self.subgoal_index < len(self.spec.subgoals) - 1:
             goal = self.spec.subgoals[self.subgoal_index]
-            with torch.no_grad():  # zero-horizon answers about the current frame
-                p_now = self.model.score(None, no_actions, goal.questions, [0], image_features=features)[0, 0]
-            p_now = p_now.cpu().numpy()
-            if not goal.is_done(p_now):
+            if not goal.is_done(zero_horizon_p_yes(self.model, goal.questions, features)):
                 break
             self.subgoal_index += 1
             self.stats.subgoal_switches.append(self.steps)

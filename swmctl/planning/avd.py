@@ -17,13 +17,12 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from swmctl.errors import SwmctlError
 from swmctl.planning.base import PlanResult, register
 from swmctl.planning.mppi import MPPIPlanner
 from swmctl.planning.spec import Subgoal
-from swmctl.planning.value import Scorer, SubgoalValue, ValueFunction, desired_terms
+from swmctl.planning.value import Scorer, SubgoalValue, ValueFunction, desired_terms, terms_from_logodds
 
 
 class AVDValue(SubgoalValue):
@@ -57,10 +56,8 @@ class AVDValue(SubgoalValue):
         batched = getattr(self.model, "frames_logodds", None)
         if batched is None:
             return torch.tensor([self.frame_value(f) for f in frames])
-        z = batched(frames, self.subgoal.questions).cpu()
-        z = torch.where(self._desired.cpu()[None], z, -z)  # log-odds of the desired answer
-        terms = F.logsigmoid(z) if self.objective == "logprob" else torch.sigmoid(z)
-        return (terms * self._weights.cpu().reshape(1, -1)).sum(1)
+        terms = terms_from_logodds(batched(frames, self.subgoal.questions).cpu(), self._desired, self.objective)
+        return (terms * self._weights.cpu()).sum(1)
 
     def __call__(self, actions: torch.Tensor) -> torch.Tensor:
         self.check_candidates(actions)

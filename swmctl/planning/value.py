@@ -73,7 +73,14 @@ def desired_log_probs(model: Scorer, image: np.ndarray | None, actions: torch.Te
         z = (torch.log(q) - torch.log1p(-q)).to(p.dtype)
     else:
         z = logodds(image, actions, questions, prefixes, image_features=features)
-    return torch.nn.functional.logsigmoid(torch.where(desired.to(z.device), z, -z))
+    return terms_from_logodds(z, desired, "logprob")
+
+
+def terms_from_logodds(z: torch.Tensor, desired: torch.Tensor, objective: str) -> torch.Tensor:
+    """The value's terms from log p(yes) - log p(not yes) (questions on the last axis, ``desired``
+    one bool per question): log p(desired) for "logprob", p(desired) for "prob"."""
+    z = torch.where(desired.to(z.device), z, -z)  # log-odds of the desired answer
+    return torch.nn.functional.logsigmoid(z) if objective == "logprob" else torch.sigmoid(z)
 
 
 def desired_terms(model: Scorer, image: np.ndarray | None, actions: torch.Tensor, questions: Sequence[str],
