@@ -280,11 +280,32 @@ def test_multistep_closed_loop_switches_subgoal_and_policy_on_zero_horizon_answe
     assert rec["subgoal_switch_steps"] == [8]  # judged done before the third chunk (after 2 frames)
     # the stub judged wrongly: the env's own progress says the first push was not done then
     assert rec["true_subgoal_at_switch"] == [0] and rec["true_subgoals_done"] == 0
+    assert rec["true_subgoal_done_steps"] == []
     agg = info["aggregated"]
     assert (agg["first_subgoal_done"], agg["subgoal_switches"], agg["premature_switches"]) == (0, 1, 1)
+    assert agg["missed_switches"] == 0 and agg["median_switch_delay_steps"] is None
     assert len(calls) == 4 and calls[0] == calls[1] != calls[2] == calls[3]  # the second policy took over
     saved = json.loads((tmp_path / "ev" / "eval_config.json").read_text())
     assert saved["subgoal_policies"] == [str(tmp_path / "policy0"), str(tmp_path / "policy1")]
+
+
+def test_subgoal_summary_counts_premature_missed_and_the_delay_of_switches_on_time():
+    from swmctl.evaluation.runner import subgoal_summary
+
+    def rec(success, done_at, switched_at, true_at):
+        return {"success": success, "true_subgoals_done": len(done_at), "true_subgoal_done_steps": done_at,
+                "subgoal_switch_steps": switched_at, "true_subgoal_at_switch": true_at}
+
+    records = [rec(True, [30, 70], [36], [1]),   # on time, 6 steps late; the last subgoal needs no switch
+               rec(False, [20], [32], [1]),      # on time, 12 steps late, second push failed
+               rec(False, [40], [], []),         # the env saw the first push done; the agent never left it
+               rec(False, [], [12], [0]),        # premature: nothing was done
+               rec(True, [50, 90], [], [])]      # both done without a switch: the first one was missed
+    agg = subgoal_summary(records)
+    assert (agg["first_subgoal_done"], agg["subgoal_switches"], agg["premature_switches"]) == (4, 3, 1)
+    assert agg["missed_switches"] == 2 and agg["median_switch_delay_steps"] == 9.0
+    old = [{k: v for k, v in r.items() if k != "true_subgoal_done_steps"} for r in records]
+    assert "missed_switches" not in subgoal_summary(old)  # records from before the field still summarise
 
 
 def test_subgoal_policies_are_checked():

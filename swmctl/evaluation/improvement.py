@@ -346,7 +346,8 @@ class Plan:
             agg = info["aggregated"]
             return {k: agg[k] for k in ("episodes", "successes", "pc_success", "ci95", "plan_s_per_chunk",
                                         "decide_s_per_chunk", "eval_ep_s",
-                                        "first_subgoal_done", "subgoal_switches", "premature_switches", "failures_to_go")
+                                        "first_subgoal_done", "subgoal_switches", "premature_switches", "missed_switches",
+                                        "median_switch_delay_steps", "failures_to_go")
                     if k in agg}
 
         key = {"eval": ecfg.identity(), "seeds": format_seed_spec(list(ecfg.seeds)), **after}

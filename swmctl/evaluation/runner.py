@@ -169,6 +169,7 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
     # the env's own (privileged) subgoal progress at each of the agent's switches: a switch made
     # before the subgoal was truly done is a switching error of the world model's zero-horizon answers
     true_at_switch: list[int] = []
+    true_done_steps: list[int] = []  # the step at which the env judged each subgoal done
     to_go = ToGo.start(info)
     while not done:
         switches = len(agent.stats.subgoal_switches)
@@ -181,6 +182,7 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
             if frames is not None:
                 frames.append(frame)
             success = success or success_of(info)
+            true_done_steps += [steps] * max(0, int(info.get("subgoal_index", 0)) - len(true_done_steps))
             to_go.update(info)
             if terminated or truncated:
                 done = True
@@ -197,6 +199,7 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
         # a multi-step task whose subgoals the env tracks (LangTable)
         rec["true_subgoals_done"] = int(info["subgoal_index"])  # len(subgoals) on success
         rec["true_subgoal_at_switch"] = true_at_switch
+        rec["true_subgoal_done_steps"] = true_done_steps
     if to_go.tracked:
         rec["to_go_m"] = to_go.record()
     if frames is not None:
@@ -294,15 +297,31 @@ def _load_done(folder: Path) -> dict[int, dict[str, Any]]:
     return done
 
 
-def subgoal_summary(records: list[dict[str, Any]]) -> dict[str, int]:
+def subgoal_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
     """For tasks of several subgoals: episodes that truly did the first one, the agent's subgoal
-    switches, and how many of them came before the env's own progress said the subgoal was done."""
+    switches, how many of them came before the env's own progress said the subgoal was done
+    (premature), how many subgoals the env saw done but the agent never left (missed), and the
+    median steps from the env's completion to the agent's switch for the switches on time."""
     rec = [r for r in records if "true_subgoal_at_switch" in r]
     if not rec:
         return {}
     switches = [(i, t) for r in rec for i, t in enumerate(r["true_subgoal_at_switch"])]
-    return {"first_subgoal_done": sum(r["true_subgoals_done"] >= 1 for r in rec), "subgoal_switches": len(switches),
-            "premature_switches": sum(t <= i for i, t in switches)}
+    out: dict[str, Any] = {"first_subgoal_done": sum(r["true_subgoals_done"] >= 1 for r in rec),
+                           "subgoal_switches": len(switches), "premature_switches": sum(t <= i for i, t in switches)}
+    timed = [r for r in rec if "true_subgoal_done_steps" in r]  # records written before the field lack it
+    if timed:
+        delays, missed = [], 0
+        for r in timed:
+            done_at, switched_at, true_at = r["true_subgoal_done_steps"], r["subgoal_switch_steps"], r["true_subgoal_at_switch"]
+            # a non-final subgoal the env saw done that the agent never left (on success the last
+            # done subgoal is the final one: nothing to switch to)
+            switchable = len(done_at) - int(bool(r["success"]))
+            missed += sum(1 for i in range(switchable) if i >= len(switched_at))
+            delays += [switched_at[i] - done_at[i] for i in range(min(len(done_at), len(switched_at)))
+                       if true_at[i] > i]
+        out["missed_switches"] = missed
+        out["median_switch_delay_steps"] = float(np.median(delays)) if delays else None
+    return out
 
 
 def summarize(cfg: EvalConfig, records: list[dict[str, Any]], eval_s: float) -> dict[str, Any]:
