@@ -257,6 +257,16 @@ def test_failures_distance_to_go_is_tracked_per_subgoal_and_summarised():
     assert to_go_summary(recs[3:]) == {}
 
 
+def test_subgoal_line_says_the_switching_in_words():
+    from swmctl.planning.commands import subgoal_line
+
+    a = {"first_subgoal_done": 30, "subgoal_switches": 28, "premature_switches": 2}
+    assert subgoal_line(a) == "  subgoals: the first truly done in 30 episodes; 28 switches, 2 premature"
+    line = subgoal_line({**a, "missed_switches": 4, "median_switch_delay_steps": 8.0})
+    assert line.endswith("2 premature, 4 missed (done, never left); median delay 8 steps after the env's completion")
+    assert "median delay - steps" in subgoal_line({**a, "missed_switches": 0, "median_switch_delay_steps": None})
+
+
 def test_whole_time_per_chunk_is_summarised_over_the_records_that_have_it(tiny_model):
     from swmctl.evaluation.runner import summarize
 

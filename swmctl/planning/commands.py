@@ -344,11 +344,24 @@ def print_eval_table(infos: Sequence[dict[str, Any]], title: str = "eval") -> No
         lo, hi = a["ci95"]
         console.print(f"{c['task']}{' (ood)' if c['ood'] else ''}: success {a['successes']}/{a['episodes']} = "
                       f"{a['pc_success']:.1f}% (95% Wilson interval [{lo:.1f}, {hi:.1f}])", highlight=False, soft_wrap=True)
+        if "subgoal_switches" in a:
+            console.print(subgoal_line(a), highlight=False, soft_wrap=True)
         if f := a.get("failures_to_go"):
             console.print(f"  {f['failures']} failures: median distance to success {100 * f['median_final_m']:.1f} cm "
                           f"at the end, {100 * f['median_best_m']:.1f} cm at the closest; {f['near_misses']} came "
                           f"within 1 cm; {f['ended_farther']} ended farther than they started", highlight=False,
                           soft_wrap=True)
+
+
+def subgoal_line(a: dict[str, Any]) -> str:
+    """A multi-step evaluation's switching, in words (see evaluation.runner.subgoal_summary)."""
+    line = (f"  subgoals: the first truly done in {a['first_subgoal_done']} episodes; {a['subgoal_switches']} "
+            f"switches, {a['premature_switches']} premature")
+    if "missed_switches" in a:
+        delay = a["median_switch_delay_steps"]
+        line += (f", {a['missed_switches']} missed (done, never left); median delay "
+                 f"{'-' if delay is None else f'{delay:.0f}'} steps after the env's completion")
+    return line
 
 
 def run_bench_speed(model: Path | None, world: str, task: str | None, repeats: int, json_out: bool,
