@@ -1,0 +1,39 @@
+"""Every training YAML that scripts/build_default_models.sh (and the docs' recipes) use loads into
+its config class and passes its checks, so a typo in a shipped recipe fails here, not hours into a build."""
+
+from pathlib import Path
+
+import pytest
+
+DEFAULTS = Path(__file__).resolve().parents[1] / "scripts" / "defaults"
+
+
+def _kind(name: str) -> str:
+    return name.split("_")[0].removesuffix(".yaml")
+
+
+@pytest.mark.parametrize("path", sorted(DEFAULTS.glob("*.yaml")), ids=lambda p: p.name)
+def test_default_training_yaml_loads_and_checks(path):
+    from swmctl.model.train import TrainConfig
+    from swmctl.policies.config import PolicyTrainConfig
+    from swmctl.policies.idql_train import IDQLTrainConfig
+
+    kind = _kind(path.name)
+    if kind == "swm":
+        cfg = TrainConfig.from_yaml(path)
+        cfg.check()
+    elif kind == "policy":
+        cfg = PolicyTrainConfig.from_yaml(path)
+    elif kind == "idql":
+        cfg = IDQLTrainConfig.from_yaml(path)
+    else:
+        pytest.fail(f"{path.name}: a defaults YAML must start with swm_, policy or idql_")
+    assert cfg.max_minutes > 0
+
+
+def test_the_zero_horizon_recipe_keeps_the_ranking_losses():
+    from swmctl.model.train import TrainConfig
+
+    cfg = TrainConfig.from_yaml(DEFAULTS / "swm_langtable_finetune5.yaml")
+    # its branch groups anchor the answers about the future (docs/world-model.md)
+    assert cfg.branch_group_prob == 0.5 and cfg.rank_weight > 0 and cfg.graded_rank_weight > 0
