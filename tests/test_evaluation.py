@@ -300,6 +300,22 @@ def test_eval_records_the_distance_to_go_and_rejects_a_torn_one(tiny_model, tmp_
     assert evaluate(_cfg(tiny_model, seeds=(6000,)), out)["aggregated"]["decide_s_per_chunk"] is None
 
 
+def test_a_multistep_records_step_lists_are_checked_on_resume(tmp_path):
+    from swmctl.evaluation.records import load_episode_record
+
+    rec = {"seed": 7, "success": False, "steps": 120, "plans": 30, "plan_s": 1.0, "wall_s": 9.0,
+           "subgoal_switch_steps": [40], "true_subgoal_at_switch": [1], "true_subgoal_done_steps": [36]}
+    path = tmp_path / "seed_7.json"
+    path.write_text(json.dumps(rec))
+    assert load_episode_record(path)["true_subgoal_done_steps"] == [36]
+    for bad in ([-1], "36", [3.5], [True]):
+        path.write_text(json.dumps({**rec, "true_subgoal_done_steps": bad}))
+        with pytest.raises(SwmctlError, match="true_subgoal_done_steps"):
+            load_episode_record(path)
+    path.write_text(json.dumps({k: v for k, v in rec.items() if k != "true_subgoal_done_steps"}))
+    assert "true_subgoal_done_steps" not in load_episode_record(path)  # older records lack it
+
+
 def test_done_threshold_overrides_every_subgoal_and_is_checked(tiny_model, tmp_path):
     spec = load_task_spec("langtable", "push_red_pentagon_to_blue_moon_then_yellow_pentagon_to_red_moon")
     assert [g.done_threshold for g in spec.subgoals] == [0.9, 0.9]

@@ -22,6 +22,8 @@ OPTIONAL_FIELDS: dict[str, tuple[tuple[type, ...], str]] = {
     "decisions": ((int,), "an integer"),
     "act_s": ((int, float), "a number"),
 }
+# a multi-step episode's step and subgoal lists (evaluation.runner.subgoal_summary reads them)
+STEP_LISTS = ("subgoal_switch_steps", "true_subgoal_at_switch", "true_subgoal_done_steps")
 
 
 def objective_label(config: dict[str, Any]) -> str:
@@ -46,6 +48,10 @@ def load_episode_record(path: Path) -> dict[str, Any]:
             isinstance(to_go.get(k), (int, float)) and not isinstance(to_go.get(k), bool) and to_go[k] >= 0
             for k in ("start", "best", "final"))):
         raise SwmctlError(f"{path}: field 'to_go_m' must hold start, best and final distances >= 0, got {to_go!r}{hint}")
+    for k in STEP_LISTS:
+        v = rec.get(k, [])
+        if not (isinstance(v, list) and all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v)):
+            raise SwmctlError(f"{path}: field {k!r} must be a list of integers >= 0, got {v!r}{hint}")
     if path.name != f"seed_{rec['seed']}.json":
         raise SwmctlError(f"{path}: field 'seed' is {rec['seed']}, not the seed of its file name{hint}")
     return rec
