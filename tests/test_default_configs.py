@@ -8,27 +8,18 @@ import pytest
 DEFAULTS = Path(__file__).resolve().parents[1] / "scripts" / "defaults"
 
 
-def _kind(name: str) -> str:
-    return name.split("_")[0].removesuffix(".yaml")
-
-
 @pytest.mark.parametrize("path", sorted(DEFAULTS.glob("*.yaml")), ids=lambda p: p.name)
 def test_default_training_yaml_loads_and_checks(path):
     from swmctl.model.train import TrainConfig
     from swmctl.policies.config import PolicyTrainConfig
     from swmctl.policies.idql_train import IDQLTrainConfig
 
-    kind = _kind(path.name)
-    if kind == "swm":
-        cfg = TrainConfig.from_yaml(path)
-        cfg.check()
-    elif kind == "policy":
-        cfg = PolicyTrainConfig.from_yaml(path)
-    elif kind == "idql":
-        cfg = IDQLTrainConfig.from_yaml(path)
-    else:
+    # the file name's first word names the kind; each from_yaml runs its class's checks
+    config_class = {"swm": TrainConfig, "policy": PolicyTrainConfig, "idql": IDQLTrainConfig}
+    kind = path.stem.split("_")[0]
+    if kind not in config_class:
         pytest.fail(f"{path.name}: a defaults YAML must start with swm_, policy or idql_")
-    assert cfg.max_minutes > 0
+    assert config_class[kind].from_yaml(path).max_minutes > 0
 
 
 def test_the_zero_horizon_recipe_keeps_the_ranking_losses():
