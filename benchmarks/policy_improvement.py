@@ -13,6 +13,10 @@ and runs nothing. ROOT/table.md and ROOT/table.json are rewritten after every ce
 takes groups or row ids (a task name, ``<task>_ood``, MS1..MS4); ``--stages collect,train``
 stops before evaluating, ``--stages eval`` evaluates what is trained and reports the rest as
 missing. Rows and cells: see swmctl/evaluation/improvement.py.
+
+Two cores, two lanes: start the same command twice on the same root (``--workers 1`` each). Each
+lane takes the next cell no other lane holds, waits while the rest hold on the other's work, and
+every cell runs once; ``--dry-run`` shows the other lane's cells as "running".
 """
 
 from __future__ import annotations
@@ -66,6 +70,7 @@ def parser() -> argparse.ArgumentParser:
     add("--videos", type=int, default=1, help="videos per evaluation cell")
     add("--dry-run", action="store_true", help="print the cells (done / to do) and run nothing")
     add("--no-progress", action="store_true")
+    add("--poll", type=float, default=10.0, help="seconds between looks at cells another lane is running")
     return ap
 
 
@@ -112,13 +117,15 @@ def config_from_args(args: argparse.Namespace) -> TableConfig:
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
+        if not args.poll > 0:
+            raise SwmctlError(f"--poll must be > 0 seconds, got {args.poll}")
         cfg = config_from_args(args)
         if args.dry_run:
             plan = Plan(cfg)
             print(f"plan for {plan.root} ({len(plan.cells)} cells):")
             print("\n".join(describe(plan, Markers(plan.root))))
             return 0
-        table = run_table(cfg)
+        table = run_table(cfg, poll_s=args.poll)
     except SwmctlError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

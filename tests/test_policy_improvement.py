@@ -3,6 +3,7 @@ candidates, and multi-step subgoal (and proposer) switching in the closed loop."
 
 import importlib.util
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -150,6 +151,47 @@ def test_done_threshold_reaches_the_multistep_cells_only(lt_model, avd_run, tmp_
     assert load_script().config_from_args(load_script().parser().parse_args(args)).done_threshold == 0.5
     assert load_script().main(["--root", str(tmp_path / "t"), "--done-threshold", "1.5", "--dry-run"]) == 2
     assert "--done-threshold" in capsys.readouterr().err
+
+
+def test_two_lanes_on_one_root_run_every_cell_once(lt_model, tmp_path):
+    """The same command twice on one root (two lanes) while a third holder keeps one cell: both
+    lanes skip it, do the other row, wait, and once it is let go one of them does it; between
+    them every cell runs exactly once."""
+    import subprocess
+    import sys
+    import time
+
+    import yaml
+
+    from swmctl.utils.lock import LOCK_NAME, FolderLock
+
+    root, other = tmp_path / "table", "push_red_moon_to_green_star"
+    (tmp_path / "pol.yaml").write_text(yaml.safe_dump({**TINY_RUN, "max_steps": 2, "eval_every": 2, "threads": 1}))
+    cmd = [sys.executable, str(SCRIPT), "--root", str(root), "--model-langtable", str(lt_model),
+           "--rows", f"{PUSH},{other}", "--columns", "base", "--seeds", "6000", "--demos", "0-2",
+           "--collect-max-steps", "40", "--eval-max-steps", "4", "--policy-config", str(tmp_path / "pol.yaml"),
+           "--workers", "1", "--videos", "0", "--no-progress", "--poll", "0.2"]
+    held = FolderLock(root / "data" / "langtable" / f"{PUSH}_expert").acquire()  # the first row's first cell
+    lanes = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    deadline = time.time() + 300
+    while not (root / "cells" / "eval" / other / "base.json").exists():  # the other row, done around the held cell
+        assert all(p.poll() is None for p in lanes) and time.time() < deadline, [p.communicate() for p in lanes]
+        time.sleep(0.1)
+    dry = subprocess.run([*cmd, "--dry-run"], capture_output=True, text=True).stdout
+    assert f"running  collect/langtable/{PUSH}_expert" in dry and f"another lane: pid {os.getpid()}" in dry, dry
+    assert f"blocked  train/base/{PUSH}" in dry
+    held.release()
+    outs = [p.communicate(timeout=600) for p in lanes]
+    assert all(p.returncode == 0 for p in lanes), [e for _, e in outs]
+    ran = [{line.split(": ")[0].split("] ")[1] for line in out.splitlines()
+            if line.startswith("[") and "running in another lane" not in line} for out, _ in outs]
+    cells = {f"{stage}/{t}" for t in (PUSH, other) for stage in ("train/base", "eval")}
+    cells = {c + "/base" if c.startswith("eval") else c for c in cells} | \
+            {f"collect/langtable/{t}_expert" for t in (PUSH, other)}
+    assert ran[0] | ran[1] == cells and not ran[0] & ran[1], ran
+    assert f"running in another lane (pid {os.getpid()})" in outs[0][0] + outs[1][0]
+    assert json.loads((root / "table.json").read_text())["cells"] == {"done": 6}
+    assert not list(root.rglob(LOCK_NAME))
 
 
 # (d) --------------------------------------------------------------------------------------------------

@@ -49,7 +49,7 @@ from swmctl.policies.config import PolicyTrainConfig
 from swmctl.policies.idql_train import IDQLTrainConfig, train_idql
 from swmctl.policies.train import train_policy
 from swmctl.utils.io import atomic_path, write_json_atomic
-from swmctl.utils.lock import FolderLock
+from swmctl.utils.lock import FolderBusy, FolderLock, holder_of
 from swmctl.utils.seeds import format_seed_spec
 
 COLUMNS = ("base", "idql", "avd", "swm")
@@ -432,12 +432,16 @@ class Markers:
 
 
 def cell_state(plan: Plan, markers: Markers, cell_id: str) -> tuple[str, str]:
-    """(done | to do | failed | blocked, why): blocked names the first dependency not done."""
+    """(done | to do | running | failed | blocked, why): running is another lane's (why: its pid),
+    blocked names the first dependency not done."""
     cell = plan.cells[cell_id]
     if markers.result(cell) is not None:
         return "done", ""
     if cell_id in markers.failed:
         return "failed", markers.failed[cell_id]
+    holder = holder_of(cell.out)
+    if holder is not None:
+        return "running", f"pid {holder.get('pid', '?')}"
     for d in cell.deps:
         state, _ = cell_state(plan, markers, d)
         if state != "done":
@@ -530,7 +534,7 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
         "base_policy_train": cfg.policy_train, "demos": format_seed_spec(list(cfg.demos)),
         "suboptimal": format_seed_spec(list(cfg.suboptimal)), "eval_max_steps": cfg.eval_max_steps,
         "rows": rows, "averages": averages,
-        "cells": {s: states.count(s) for s in ("done", "to do", "failed", "blocked") if s in states},
+        "cells": {s: states.count(s) for s in ("done", "running", "to do", "failed", "blocked") if s in states},
         # the sum over cells of the seconds spent on them (across resumes): the table's wall time
         "work_s": round(sum(markers.wall_s(c) for c in plan.cells.values()), 1),
     }
@@ -581,42 +585,101 @@ def describe(plan: Plan, markers: Markers | None = None) -> list[str]:
     lines = []
     for cid, cell in plan.cells.items():
         state, why = cell_state(plan, markers, cid)
-        lines.append(f"{state:8s} {cid:58s} {cell.what}" + (f"  [waits for {why}]" if state == "blocked" else ""))
+        note = {"blocked": f"  [waits for {why}]", "running": f"  [another lane: {why}]"}.get(state, "")
+        lines.append(f"{state:8s} {cid:58s} {cell.what}{note}")
     for e in plan.entries:
         if e.cell is None and e.note != "n/a":
             lines.append(f"{'missing':8s} {'eval/' + e.row.id + '/' + e.column:58s} {e.note}")
     return lines
 
 
-def run_table(cfg: TableConfig, say: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run (or resume) every cell that is not done, rewriting the table after each; returns the table."""
+def run_table(cfg: TableConfig, say: Callable[[str], None] = print, poll_s: float = 10.0) -> dict[str, Any]:
+    """Run (or resume) every cell that is not done, rewriting the table after each; returns the table.
+
+    Other lanes (the same command on the same root) may work beside this one: a cell whose folder
+    another lane holds is skipped, and while nothing else is left this lane polls every ``poll_s``
+    seconds until that cell is done (or let go: then this lane takes it)."""
     plan = Plan(cfg)
     markers = Markers(plan.root)
-    with FolderLock(plan.root, "--root"):
-        write_table(plan, markers)
-        todo = [c for c in plan.cells if cell_state(plan, markers, c)[0] != "done"]
-        for i, cid in enumerate(todo, 1):
+    plan.root.mkdir(parents=True, exist_ok=True)
+    write_table(plan, markers)
+    reported: set[str] = set()
+    waiting_on: dict[str, str] = {}  # cell -> who holds it, for one line per wait
+    n = len(plan.cells)
+    while True:
+        busy, ran = False, False
+        for i, cid in enumerate(plan.cells, 1):
             state, why = cell_state(plan, markers, cid)
+            if state in ("done", "failed"):
+                continue
+            if state == "running":
+                busy = True
+                if waiting_on.get(cid) != why:
+                    say(f"[{i}/{n}] {cid}: running in another lane ({why})")
+                    waiting_on[cid] = why
+                continue
             if state != "to do":
-                say(f"[{i}/{len(todo)}] {cid}: {state}{' (' + why + ')' if why else ''}")
+                if not any(cell_state(plan, markers, d)[0] == "running" for d in _pending_deps(plan, markers, cid)):
+                    if cid not in reported:
+                        say(f"[{i}/{n}] {cid}: {state}{' (' + why + ')' if why else ''}")
+                        reported.add(cid)
+                else:
+                    busy = True
                 continue
             cell = plan.cells[cid]
-            say(f"[{i}/{len(todo)}] {cid}: {cell.what}")
-            spent, t0 = markers.wall_s(cell), time.perf_counter()
             try:
-                with FolderLock(cell.out):
-                    result = cell.work()
-            except SwmctlError as e:
-                markers.failed[cid] = str(e)
-                markers.spent(cell, spent + time.perf_counter() - t0)
-                say(f"  failed: {e}")
-            except BaseException:
-                markers.spent(cell, spent + time.perf_counter() - t0)
-                raise
-            else:
-                markers.finish(cell, result, spent + time.perf_counter() - t0)
+                lock = FolderLock(cell.out).acquire()
+            except FolderBusy as e:
+                busy = True
+                who = f"pid {e.holder.get('pid', '?')}"
+                if waiting_on.get(cid) != who:
+                    say(f"[{i}/{n}] {cid}: running in another lane ({who})")
+                    waiting_on[cid] = who
+                continue
+            try:
+                if markers.result(cell) is not None:  # another lane finished it between our look and our lock
+                    continue
+                say(f"[{i}/{n}] {cid}: {cell.what}")
+                _run_cell(cell, markers, say)
+            finally:
+                lock.release()
             write_table(plan, markers)
-        return write_table(plan, markers)
+            ran = True
+            break  # from the top again: what this cell unblocked comes first, and other lanes' news is read
+        if not ran:
+            if not busy:
+                return write_table(plan, markers)
+            time.sleep(poll_s)
+
+
+def _run_cell(cell: Cell, markers: Markers, say: Callable[[str], None]) -> None:
+    """Run one cell (its folder locked by the caller) and leave its marker, or its failure and time spent."""
+    spent, t0 = markers.wall_s(cell), time.perf_counter()
+    try:
+        result = cell.work()
+    except SwmctlError as e:
+        markers.failed[cell.id] = str(e)
+        markers.spent(cell, spent + time.perf_counter() - t0)
+        say(f"  failed: {e}")
+    except BaseException:
+        markers.spent(cell, spent + time.perf_counter() - t0)
+        raise
+    else:
+        markers.finish(cell, result, spent + time.perf_counter() - t0)  # while still locked: no lane redoes it
+
+
+def _pending_deps(plan: Plan, markers: Markers, cell_id: str) -> list[str]:
+    """Every cell ``cell_id`` waits on, directly or through others, that is not done."""
+    out, todo, seen = [], list(plan.cells[cell_id].deps), set()
+    while todo:
+        d = todo.pop()
+        if d in seen or d not in plan.cells:
+            continue
+        seen.add(d)
+        if markers.result(plan.cells[d]) is None:
+            out.append(d)
+            todo.extend(plan.cells[d].deps)
+    return out
 
 
 def parse_list(text: str | Sequence[str]) -> tuple[str, ...]:

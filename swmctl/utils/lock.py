@@ -48,6 +48,33 @@ def _read_holder(fd: int) -> dict[str, Any]:
         return {}
 
 
+class FolderBusy(SwmctlError):
+    """The folder's lock is held by another live holder (``holder``: its pid, host, command, start)."""
+
+    def __init__(self, message: str, holder: dict[str, Any]) -> None:
+        super().__init__(message)
+        self.holder = holder
+
+
+def holder_of(folder: str | os.PathLike) -> dict[str, Any] | None:
+    """Who holds ``folder``'s lock now (pid, command, ...), or None when nobody does. Takes nothing:
+    a free lock is probed with a non-blocking flock and let go at once."""
+    path = Path(folder) / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return _read_holder(fd) or {"pid": "?"}
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
+
+
 def _main_process() -> bool:
     return os.environ.get("RANK", "0") in ("", "0")
 
@@ -78,8 +105,8 @@ class FolderLock:
                 who = f"pid {holder.get('pid', '?')}"
                 if holder.get("command"):
                     who += f" ({holder['command']})"
-                raise SwmctlError(f"{self.what} {self.folder} is in use by {who}; wait for it to finish "
-                                  "or use another folder") from None
+                raise FolderBusy(f"{self.what} {self.folder} is in use by {who}; wait for it to finish "
+                                 "or use another folder", holder) from None
             # the holder may have removed the file between our open and our flock: lock the live file
             try:
                 same = os.stat(self.path).st_ino == os.fstat(fd).st_ino
