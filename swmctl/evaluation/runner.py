@@ -156,11 +156,21 @@ def build_agent(cfg: EvalConfig) -> Any:
                          objective=cfg.objective)
 
 
-def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | None = None) -> dict[str, Any]:
-    """One closed-loop episode; returns its record (and writes its video if asked)."""
+def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | None = None,
+                frames_on_demand: bool = True) -> dict[str, Any]:
+    """One closed-loop episode; returns its record (and writes its video if asked).
+
+    ``frames_on_demand``: render only the frames the agent will read (the last
+    ``agent.frames_needed`` of each chunk), where the env can skip its camera
+    (``render_frames``) and no video is recorded. The episode is the same either way."""
     from swmctl.planning.spec import load_task_spec
 
     t0 = time.perf_counter()
+    camera = env.unwrapped if hasattr(env.unwrapped, "render_frames") else None
+    need = getattr(agent, "frames_needed", None)
+    on_demand = frames_on_demand and camera is not None and need is not None and video is None
+    if camera is not None:
+        camera.render_frames = True
     frame, info = env.reset(seed=int(seed))
     agent.reset(load_task_spec(cfg.world, cfg.task, info).with_done_threshold(cfg.done_threshold), seed=int(seed))
     agent.observe(frame, info)
@@ -175,7 +185,9 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
         switches = len(agent.stats.subgoal_switches)
         chunk = agent.act(frame)
         true_at_switch += [int(info.get("subgoal_index", 0))] * (len(agent.stats.subgoal_switches) - switches)
-        for action in chunk:
+        for j, action in enumerate(chunk):
+            if on_demand:  # the frames of the next decision: the last `need` of the chunk
+                camera.render_frames = j >= len(chunk) - need
             frame, _, terminated, truncated, info = env.step(action)
             steps += 1
             agent.observe(frame, info)
@@ -187,6 +199,8 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
             if terminated or truncated:
                 done = True
                 break
+    if camera is not None:
+        camera.render_frames = True
     st = agent.stats
     rec = {"seed": int(seed), "success": bool(success), "steps": steps, "plans": st.plans,
            "plan_s": round(st.plan_seconds, 4), "decisions": st.decisions, "act_s": round(st.act_seconds, 4),

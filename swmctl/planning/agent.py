@@ -24,11 +24,16 @@ from swmctl.planning.value import Scorer, ValueFunction
 
 
 class Proposer(Protocol):
-    """A base policy: sees every frame (``observe``), proposes ``n`` sequences of ``horizon`` raw actions."""
+    """A base policy: sees every step (``observe``), proposes ``n`` sequences of ``horizon`` raw actions.
+
+    A proposer may have ``frames_needed``: how many of the latest frames a proposal reads. The
+    evaluation runner then renders only those before each decision and passes None for the
+    other steps' frames; a proposer without it is given every frame.
+    """
 
     def reset(self) -> None: ...
 
-    def observe(self, frame: np.ndarray, info: dict[str, Any]) -> None: ...
+    def observe(self, frame: np.ndarray | None, info: dict[str, Any]) -> None: ...
 
     def propose(self, n: int, generator: torch.Generator) -> np.ndarray: ...
 
@@ -47,9 +52,15 @@ class SubgoalProposers:
         for p in self.proposers:
             p.reset()
 
-    def observe(self, frame: np.ndarray, info: dict[str, Any]) -> None:
+    def observe(self, frame: np.ndarray | None, info: dict[str, Any]) -> None:
         for p in self.proposers:
             p.observe(frame, info)
+
+    @property
+    def frames_needed(self) -> int | None:
+        """The most frames any of them reads (None if one of them needs every frame)."""
+        needs = [getattr(p, "frames_needed", None) for p in self.proposers]
+        return None if any(n is None for n in needs) else max(needs)
 
     def select(self, subgoal_index: int) -> None:
         self.index = min(int(subgoal_index), len(self.proposers) - 1)
@@ -127,10 +138,20 @@ class PlanningAgent:
         pad = np.zeros((self.execute, rest.shape[1]), np.float32)  # zero = stand still
         return np.concatenate([rest, pad])[None]
 
-    def observe(self, frame: np.ndarray, info: dict[str, Any] | None = None) -> None:
-        """Every frame the env returns (the reset frame included), for the proposer's history."""
+    def observe(self, frame: np.ndarray | None, info: dict[str, Any] | None = None) -> None:
+        """Every step the env takes (the reset frame included), for the proposer's history;
+        ``frame`` is None for a step that was not rendered (see ``frames_needed``)."""
         if self.proposer is not None:
             self.proposer.observe(frame, info or {})
+
+    @property
+    def frames_needed(self) -> int | None:
+        """How many of the latest frames the next decision reads: the frame it acts on (the planner
+        and the completion test read that one only), or the proposer's history; None: every frame."""
+        if self.proposer is None:
+            return 1
+        need = getattr(self.proposer, "frames_needed", None)
+        return None if need is None else max(1, int(need))
 
     def act(self, frame: np.ndarray) -> np.ndarray:
         """The next ``execute`` raw actions for the current ``frame`` (already observed), shape (execute, A).

@@ -300,7 +300,7 @@ class ClosedLoopPolicy:
 
     def __init__(self, policy: DiffusionPolicy):
         self.policy = policy
-        self._frames: deque[np.ndarray] = deque(maxlen=policy.config.obs_steps)
+        self._frames: deque[np.ndarray | None] = deque(maxlen=policy.config.obs_steps)
         self._states: deque[Any] = deque(maxlen=policy.config.obs_steps)
 
     def reset(self, frame: np.ndarray | None = None, state: StateLike | None = None) -> None:
@@ -310,11 +310,14 @@ class ClosedLoopPolicy:
         if frame is not None:
             self.observe(frame, state)
 
-    def observe(self, frame: np.ndarray, state: StateLike | None = None) -> None:
+    def observe(self, frame: np.ndarray | None, state: StateLike | None = None) -> None:
         """Record the observation after an env step (the first one fills the whole history, as
-        the training windows repeat an episode's first frame)."""
+        the training windows repeat an episode's first frame). ``frame`` None: a step whose frame
+        was not rendered (the step still advances the history; proposing from it is an error)."""
         cfg = self.policy.config
-        f = np.array(frame, copy=True)  # a renderer may reuse its frame buffer
+        if frame is None and not self._frames:
+            raise SwmctlError("the first observation of an episode needs its frame")
+        f = None if frame is None else np.array(frame, copy=True)  # a renderer may reuse its frame buffer
         s = state_vector(state, cfg.state_keys) if cfg.state_dim and state is not None else None
         if cfg.state_dim and s is None:
             raise SwmctlError(f"this policy reads the low-dim state ({', '.join(cfg.state_keys)}); pass it to observe()")
@@ -339,5 +342,7 @@ class ClosedLoopPolicy:
         """The last ``obs_steps`` frames, oldest first, and their states (None for an image-only policy)."""
         if not self._frames:
             raise SwmctlError("no observation yet: call reset(frame, state) at the start of an episode")
+        if any(f is None for f in self._frames):
+            raise SwmctlError(f"the policy reads the last {len(self._frames)} frames, and one of them was not rendered")
         states = np.stack(list(self._states)) if self.policy.config.state_dim else None
         return np.stack(list(self._frames)), states

@@ -22,6 +22,11 @@ class PolicyProposer:
         self.policy, self.horizon = policy, int(horizon)
         self.loop = ClosedLoopPolicy(policy)
 
+    @property
+    def frames_needed(self) -> int:
+        """How many of the latest frames a proposal reads (the policy's observation steps)."""
+        return int(self.policy.config.obs_steps)
+
     def reset(self) -> None:
         self.loop.reset()
 
@@ -49,6 +54,10 @@ class IDQLProposer:
     @property
     def horizon(self) -> int:
         return int(self.agent.config.policy.horizon)
+
+    @property
+    def frames_needed(self) -> int:
+        return int(self.agent.config.policy.obs_steps)
 
     def reset(self) -> None:
         self.loop.reset()

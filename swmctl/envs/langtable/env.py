@@ -41,6 +41,9 @@ class LangTableEnv(gym.Env):
         self.max_steps = int(max_steps)
         self.terminate_on_success = terminate_on_success
         self.render_mode = render_mode
+        # False: step() skips the camera and returns None for the frame (physics and info as
+        # always); the evaluation runner turns it off for the steps whose frame no one reads
+        self.render_frames = True
         self.scene = S.Scene(image_size)
         h, w = image_size
         self.observation_space = gym.spaces.Box(0, 255, (h, w, 3), np.uint8)
@@ -72,7 +75,7 @@ class LangTableEnv(gym.Env):
             raise ValueError(f"action must be finite, got {a}")
         self.scene.step(np.clip(a, -ACTION_LIMIT, ACTION_LIMIT))
         self._steps += 1
-        self._frame = self.scene.render() if self.render_mode else None
+        self._frame = self.scene.render() if self.render_mode and self.render_frames else None
         info = self._info()
         success = False
         if self.progress is not None:
@@ -80,6 +83,8 @@ class LangTableEnv(gym.Env):
         info["success"] = success
         terminated = bool(success and self.terminate_on_success)
         truncated = self._steps >= self.max_steps
+        if not self.render_frames:
+            return None, float(success), terminated, truncated, info
         obs = self._frame if self._frame is not None else np.zeros(self.observation_space.shape, np.uint8)
         return obs, float(success), terminated, truncated, info
 

@@ -6,7 +6,8 @@
     frame, reward, terminated, truncated, info = env.step(env.action_space.sample())
 
 reward is 1.0 on steps where the task succeeds (0.0 without a task); ``terminated`` is that
-success when ``terminate_on_success``; ``truncated`` after ``max_steps`` actions.
+success when ``terminate_on_success``; ``truncated`` after ``max_steps`` actions. With
+``env.render_frames = False`` a step returns None for the frame and skips the camera.
 """
 
 from __future__ import annotations
@@ -44,6 +45,9 @@ class CubeWorldEnv(gym.Env):
         self.observation_space = gym.spaces.Box(0, 255, (size, size, 3), np.uint8)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (5,), np.float32)
         self._frame: np.ndarray | None = None
+        # False: step() skips the camera (most of a step's time) and returns None for the frame;
+        # the evaluation runner turns it off for the steps whose frame no one reads
+        self.render_frames = True
         self._reading: tuple[Any, dict[str, Any]] | None = None
         self._t = 0
 
@@ -59,13 +63,13 @@ class CubeWorldEnv(gym.Env):
             raise RuntimeError("call reset() first")
         return self._reading
 
-    def _observe(self, info: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any], bool]:
+    def _observe(self, info: dict[str, Any], render: bool = True) -> tuple[np.ndarray | None, dict[str, Any], bool]:
         from swmctl.envs.ogbench_cube.predicates import task_success
 
         st = self._contacts.step_state(info["qpos"], info["qvel"])
         pads = st.pop("pad_touching")
         ok = self.task is not None and task_success(self.task, st["cube_pos"], st["cube_touching"], pads)
-        self._frame = self._renderer.render(st["qpos"], st["qvel"])
+        self._frame = self._renderer.render(st["qpos"], st["qvel"]) if render else None
         return self._frame, {"state": st, "success": bool(ok)}, bool(ok)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -82,7 +86,7 @@ class CubeWorldEnv(gym.Env):
         ob, _, _, _, info = self._sim.step(a)
         self._reading = (ob, info)
         self._t += 1
-        frame, out, ok = self._observe(info)
+        frame, out, ok = self._observe(info, render=self.render_frames)
         return frame, float(ok), bool(ok and self.terminate_on_success), self._t >= self.max_steps, out
 
     def render(self) -> np.ndarray | None:
