@@ -85,6 +85,10 @@ def test_table_resumes_without_redoing_finished_cells(lt_model, avd_run, tmp_pat
     assert table["rows"][0]["base_policies"][0]["steps"] == 2
     assert table["swm_planner"]["settings"]["langtable"] == {"iterations": 1, "lr": 0.02, "clip": 1.0}
     assert table["cells"] == {"done": 8}  # 2 collections, base policy, IDQL, 4 evaluations (AVD given)
+    by_stage, by_column = table["work_s_by_stage"], table["work_s_by_column"]
+    assert set(by_stage) == {"collect", "train", "eval"} and all(v > 0 for v in by_stage.values())
+    assert sum(by_stage.values()) == pytest.approx(table["work_s"], abs=0.2)
+    assert set(by_column) == {"base", "idql", "avd", "swm"} and sum(by_column.values()) == pytest.approx(by_stage["eval"], abs=0.2)
     md, js = (root / "table.md").read_text(), (root / "table.json").read_text()
     assert f"| {PUSH} | 2 (" in md and ("1/1" in md or "0/1" in md)
     markers = sorted(root.glob("cells/**/*.json"))

@@ -537,6 +537,12 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
         "cells": {s: states.count(s) for s in ("done", "running", "to do", "failed", "blocked") if s in states},
         # the sum over cells of the seconds spent on them (across resumes): the table's wall time
         "work_s": round(sum(markers.wall_s(c) for c in plan.cells.values()), 1),
+        # what dominates it: the same sum per stage, and per evaluation column
+        "work_s_by_stage": {stage: round(sum(markers.wall_s(c) for c in plan.cells.values() if c.stage == stage), 1)
+                            for stage in STAGES},
+        "work_s_by_column": {e.column: round(sum(markers.wall_s(plan.cells[x.cell]) for x in plan.entries
+                                                 if x.column == e.column and x.cell), 1)
+                             for e in plan.entries},
     }
 
 
@@ -566,7 +572,9 @@ def table_markdown(t: dict[str, Any]) -> str:
     objective = f", objective {p['objective']}" if p["objective"] != "per subgoal spec" else ""
     lines += [f"SWM planner: {p['name']}, {p['proposals']} proposal(s){objective}; " + "; ".join(
         f"{w}: " + ", ".join(f"{k}={v}" for k, v in s.items()) for w, s in p["settings"].items()),
-        f"Cells: {', '.join(f'{n} {s}' for s, n in t['cells'].items())}; work time {t['work_s'] / 3600:.2f} h.", ""]
+        f"Cells: {', '.join(f'{n} {s}' for s, n in t['cells'].items())}; work time {t['work_s'] / 3600:.2f} h "
+        f"({', '.join(f'{k} {v / 3600:.2f} h' for k, v in t['work_s_by_stage'].items())}; evaluation by column: "
+        f"{', '.join(f'{k} {v / 3600:.2f} h' for k, v in t['work_s_by_column'].items())}).", ""]
     return "\n".join(lines)
 
 
