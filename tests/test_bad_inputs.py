@@ -465,7 +465,7 @@ def test_two_trains_into_one_folder(fx, tmp_path):
 
 
 def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path, capfd):
-    from swmctl.utils.lock import LOCK_NAME, FolderLock
+    from swmctl.utils.lock import LOCK_NAME, FolderLock, holder_of
 
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
@@ -477,6 +477,22 @@ def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path, capfd):
             FolderLock(tmp_path).acquire()  # a second holder in the same process is refused too (flock per open)
     assert f"took over the stale lock of pid {dead.pid} (no longer running)" in capfd.readouterr().err
     assert not (tmp_path / LOCK_NAME).exists()
+    assert holder_of(tmp_path) is None  # released: nobody holds it
+
+
+def test_holder_of_names_a_live_holder_and_not_a_stale_file(tmp_path):
+    from swmctl.utils.lock import LOCK_NAME, FolderBusy, FolderLock, holder_of
+
+    assert holder_of(tmp_path / "missing") is None
+    (tmp_path / LOCK_NAME).write_text(json.dumps({"pid": 1, "command": "swmctl train ..."}))
+    assert holder_of(tmp_path) is None  # a file nobody has flocked is no holder
+    with FolderLock(tmp_path):
+        assert holder_of(tmp_path)["pid"] == os.getpid()
+        with pytest.raises(FolderBusy) as e:
+            FolderLock(tmp_path).acquire()
+        assert e.value.holder["pid"] == os.getpid()
+        assert FolderLock(tmp_path / "other").acquire().release() is None  # another folder is free
+    assert holder_of(tmp_path) is None
 
 
 # --- small units -----------------------------------------------------------------------------------
