@@ -220,6 +220,8 @@ def test_dry_run_lists_the_cells_and_runs_nothing(lt_model, tmp_path, capsys):
     assert "unknown nope" in capsys.readouterr().err
     assert load_script().main(["--root", str(root), "--train-set", "bogus=1", "--dry-run"]) == 2
     assert "KIND.KEY=VALUE" in capsys.readouterr().err
+    assert load_script().main(["--root", str(root), "--poll", "0", "--dry-run"]) == 2
+    assert "--poll must be > 0" in capsys.readouterr().err
 
 
 # (b) --------------------------------------------------------------------------------------------------
