@@ -593,7 +593,8 @@ def describe(plan: Plan, markers: Markers | None = None) -> list[str]:
     lines = []
     for cid, cell in plan.cells.items():
         state, why = cell_state(plan, markers, cid)
-        note = {"blocked": f"  [waits for {why}]", "running": f"  [another lane: {why}]"}.get(state, "")
+        waits = why if why.startswith("stage ") else f"waits for {why}"  # a dependency, or --stages
+        note = {"blocked": f"  [{waits}]", "running": f"  [another lane: {why}]"}.get(state, "")
         lines.append(f"{state:8s} {cid:58s} {cell.what}{note}")
     for e in plan.entries:
         if e.cell is None and e.note != "n/a":
