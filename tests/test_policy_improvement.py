@@ -91,6 +91,7 @@ def test_table_resumes_without_redoing_finished_cells(lt_model, avd_run, tmp_pat
     assert set(by_column) == {"base", "idql", "avd", "swm"} and sum(by_column.values()) == pytest.approx(by_stage["eval"], abs=0.2)
     md, js = (root / "table.md").read_text(), (root / "table.json").read_text()
     assert f"| {PUSH} | 2 (" in md and ("1/1" in md or "0/1" in md)
+    assert md.startswith("# Policy improvement: success over 1 seeds (6000), episodes of 4 steps\n")
     markers = sorted(root.glob("cells/**/*.json"))
     mtimes = {p: p.stat().st_mtime_ns for p in markers}
 

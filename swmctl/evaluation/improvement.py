@@ -548,7 +548,8 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
 
 def table_markdown(t: dict[str, Any]) -> str:
     cols = t["columns"]
-    lines = [f"# Policy improvement: success over {t['episodes_per_cell']} seeds ({t['seeds']})", "",
+    length = "" if t.get("eval_max_steps") is None else f", episodes of {t['eval_max_steps']} steps"
+    lines = [f"# Policy improvement: success over {t['episodes_per_cell']} seeds ({t['seeds']}){length}", "",
              "Each cell: success % [95% Wilson interval] successes/episodes, plan seconds per chunk (in brackets: "
              "the agent's whole time per chunk, proposals and completion test included; the base and IDQL, "
              "which do not plan, show that alone).", ""]
