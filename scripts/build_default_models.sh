@@ -97,9 +97,11 @@ ogbench_lane() {
   [ -f og_saqa/meta.json ] || swmctl make-saqa og_br_expert og_br_mix --out og_saqa --test-seeds 90-99 --no-progress
   swmctl train --saqa og_saqa --out og_swm --config "$CFG/swm_ogbench.yaml"
   swmctl train --eval-only --model og_swm --saqa og_saqa --json > og_swm_eval.json
-  # the base policy of stack_blue_yellow: the expert trunks of the world-model data
-  swmctl train --kind policy --data og_br_expert --task stack_blue_yellow --out og_policy_stack_blue_yellow \
-      --config "$CFG/policy.yaml"
+  # the base policy of stack_blue_yellow: 300 expert demonstrations, with the cubes' positions as
+  # an auxiliary target (docs/base-policy.md "The OGBench stacking rows")
+  swmctl collect --env ogbench --policy expert --task stack_blue_yellow --seeds 0-299 --out og_expert_stack_blue_yellow
+  swmctl train --kind policy --data og_expert_stack_blue_yellow --task stack_blue_yellow --out og_policy_stack_blue_yellow \
+      --config "$CFG/policy_ogbench.yaml"
 }
 
 langtable_lane > "$W/langtable.log" 2>&1 &
@@ -140,5 +142,5 @@ $SHIP og_swm/best swm_ogbench --eval-only og_swm_eval.json --eval eval_og_reach_
 $SHIP lt_policy_push_red_moon_to_blue_cube/best policy_push_red_moon_to_blue_cube --eval eval_lt_policy \
     --note "data: 1,800 expert demonstrations (seeds 0-1799); training: scripts/defaults/policy_langtable.yaml, 45 minutes"
 $SHIP og_policy_stack_blue_yellow/best policy_stack_blue_yellow --eval eval_og_policy \
-    --note "data: 100 expert demonstrations (seeds 0-99); training: scripts/defaults/policy.yaml, 30 minutes"
+    --note "data: 300 expert demonstrations (seeds 0-299); training: scripts/defaults/policy_ogbench.yaml, 12,000 steps (83 minutes on one thread beside two other jobs)"
 du -sh "$HERE/../swmctl/pretrained"
