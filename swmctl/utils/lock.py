@@ -58,7 +58,8 @@ class FolderBusy(SwmctlError):
 
 def holder_of(folder: str | os.PathLike) -> dict[str, Any] | None:
     """Who holds ``folder``'s lock now (pid, command, ...), or None when nobody does. Takes nothing:
-    a free lock is probed with a non-blocking flock and let go at once."""
+    a free lock is probed with a non-blocking shared flock and let go at once (a holder that
+    tries to take it in that instant is refused as if busy: lanes then poll again)."""
     path = Path(folder) / LOCK_NAME
     try:
         fd = os.open(path, os.O_RDONLY)
