@@ -40,9 +40,11 @@ def run(world: str, seeds: Sequence[int], model: str | None, policy: str | None,
     from swmctl.pretrained import policy_path
 
     task = TASKS[world]
-    policy = policy or (str(policy_path(task)) if policy_path(task) else None)
     if policy is None:
-        raise SwmctlError(f"no base policy is shipped for {task}: pass --policy RUN")
+        shipped = policy_path(task)
+        if shipped is None:
+            raise SwmctlError(f"no base policy is shipped for {task}: pass --policy RUN")
+        policy = str(shipped)
     cfg = EvalConfig(world=world, task=task, seeds=tuple(seeds), model=model, policy=policy,
                      planner="gradient" if model else None, proposals=8 if model else 1, max_steps=max_steps)
     cfg.check()

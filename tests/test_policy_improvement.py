@@ -190,9 +190,7 @@ def test_two_lanes_on_one_root_run_every_cell_once(lt_model, tmp_path):
     assert all(p.returncode == 0 for p in lanes), [e for _, e in outs]
     ran = [{line.split(": ")[0].split("] ")[1] for line in out.splitlines()
             if line.startswith("[") and "running in another lane" not in line} for out, _ in outs]
-    cells = {f"{stage}/{t}" for t in (PUSH, other) for stage in ("train/base", "eval")}
-    cells = {c + "/base" if c.startswith("eval") else c for c in cells} | \
-            {f"collect/langtable/{t}_expert" for t in (PUSH, other)}
+    cells = {c for t in (PUSH, other) for c in (f"collect/langtable/{t}_expert", f"train/base/{t}", f"eval/{t}/base")}
     assert ran[0] | ran[1] == cells and not ran[0] & ran[1], ran
     assert f"running in another lane (pid {os.getpid()})" in outs[0][0] + outs[1][0]
     assert json.loads((root / "table.json").read_text())["cells"] == {"done": 6}

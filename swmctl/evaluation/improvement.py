@@ -456,13 +456,20 @@ MISSING = {"train/base": "base policy missing", "train/idql": "IDQL agent missin
            "collect": "data missing"}
 
 
-def _blocked_note(plan: Plan, markers: Markers, cell_id: str) -> tuple[str, str]:
-    """What a blocked cell lacks and why: ('base policy missing', 'train/base/X failed: ...')."""
+def _first_missing(plan: Plan, markers: Markers, cell_id: str) -> tuple[str, str, str]:
+    """Follow a blocked cell's first dependency that is not done, down to the cell that is not
+    blocked itself: (that cell, its state, why)."""
     state, why = cell_state(plan, markers, cell_id)
-    first = why  # the dependency that is not done names what is missing
     while state == "blocked" and why in plan.cells:
         cell_id = why
         state, why = cell_state(plan, markers, cell_id)
+    return cell_id, state, why
+
+
+def _blocked_note(plan: Plan, markers: Markers, cell_id: str) -> tuple[str, str]:
+    """What a blocked cell lacks and why: ('base policy missing', 'train/base/X failed: ...')."""
+    first = cell_state(plan, markers, cell_id)[1]  # the dependency that is not done names what is missing
+    cell_id, state, why = _first_missing(plan, markers, cell_id)
     kind = next((v for k, v in MISSING.items() if first.startswith(k)), first)
     return kind, f"{cell_id} {state}{': ' + why if why else ''}"
 
@@ -521,6 +528,7 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
                                                           "ci95": [round(100 * lo, 2), round(100 * hi, 2)],
                                                           "successes": k, "episodes": n}
     states = [cell_state(plan, markers, c)[0] for c in plan.cells]
+    spent = {cid: markers.wall_s(c) for cid, c in plan.cells.items()}  # each marker read once
     return {
         "seeds": format_seed_spec(list(cfg.seeds)), "episodes_per_cell": len(cfg.seeds), "interval": "wilson 95%",
         "columns": list(cfg.columns), "models": {w: plan.models.get(w) for w in worlds},
@@ -536,13 +544,12 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
         "rows": rows, "averages": averages,
         "cells": {s: states.count(s) for s in ("done", "running", "to do", "failed", "blocked") if s in states},
         # the sum over cells of the seconds spent on them (across resumes): the table's wall time
-        "work_s": round(sum(markers.wall_s(c) for c in plan.cells.values()), 1),
+        "work_s": round(sum(spent.values()), 1),
         # what dominates it: the same sum per stage, and per evaluation column
-        "work_s_by_stage": {stage: round(sum(markers.wall_s(c) for c in plan.cells.values() if c.stage == stage), 1)
+        "work_s_by_stage": {stage: round(sum(spent[c.id] for c in plan.cells.values() if c.stage == stage), 1)
                             for stage in STAGES},
-        "work_s_by_column": {e.column: round(sum(markers.wall_s(plan.cells[x.cell]) for x in plan.entries
-                                                 if x.column == e.column and x.cell), 1)
-                             for e in plan.entries},
+        "work_s_by_column": {column: round(sum(spent[e.cell] for e in plan.entries if e.column == column and e.cell), 1)
+                             for column in dict.fromkeys(e.column for e in plan.entries)},
     }
 
 
@@ -616,6 +623,11 @@ def run_table(cfg: TableConfig, say: Callable[[str], None] = print, poll_s: floa
     reported: set[str] = set()
     waiting_on: dict[str, str] = {}  # cell -> who holds it, for one line per wait
     n = len(plan.cells)
+
+    def note_wait(i: int, cid: str, who: str) -> None:
+        if waiting_on.get(cid) != who:
+            say(f"[{i}/{n}] {cid}: running in another lane ({who})")
+            waiting_on[cid] = who
     while True:
         busy, ran = False, False
         for i, cid in enumerate(plan.cells, 1):
@@ -624,27 +636,21 @@ def run_table(cfg: TableConfig, say: Callable[[str], None] = print, poll_s: floa
                 continue
             if state == "running":
                 busy = True
-                if waiting_on.get(cid) != why:
-                    say(f"[{i}/{n}] {cid}: running in another lane ({why})")
-                    waiting_on[cid] = why
+                note_wait(i, cid, why)
                 continue
             if state != "to do":
-                if not any(cell_state(plan, markers, d)[0] == "running" for d in _pending_deps(plan, markers, cid)):
-                    if cid not in reported:
-                        say(f"[{i}/{n}] {cid}: {state}{' (' + why + ')' if why else ''}")
-                        reported.add(cid)
-                else:
+                if _first_missing(plan, markers, cid)[1] == "running":  # waits on another lane's cell
                     busy = True
+                elif cid not in reported:
+                    say(f"[{i}/{n}] {cid}: {state}{' (' + why + ')' if why else ''}")
+                    reported.add(cid)
                 continue
             cell = plan.cells[cid]
             try:
                 lock = FolderLock(cell.out).acquire()
-            except FolderBusy as e:
+            except FolderBusy as e:  # taken by another lane since our look
                 busy = True
-                who = f"pid {e.holder.get('pid', '?')}"
-                if waiting_on.get(cid) != who:
-                    say(f"[{i}/{n}] {cid}: running in another lane ({who})")
-                    waiting_on[cid] = who
+                note_wait(i, cid, f"pid {e.holder.get('pid', '?')}")
                 continue
             try:
                 if markers.result(cell) is not None:  # another lane finished it between our look and our lock
@@ -676,20 +682,6 @@ def _run_cell(cell: Cell, markers: Markers, say: Callable[[str], None]) -> None:
         raise
     else:
         markers.finish(cell, result, spent + time.perf_counter() - t0)  # while still locked: no lane redoes it
-
-
-def _pending_deps(plan: Plan, markers: Markers, cell_id: str) -> list[str]:
-    """Every cell ``cell_id`` waits on, directly or through others, that is not done."""
-    out, todo, seen = [], list(plan.cells[cell_id].deps), set()
-    while todo:
-        d = todo.pop()
-        if d in seen or d not in plan.cells:
-            continue
-        seen.add(d)
-        if markers.result(plan.cells[d]) is None:
-            out.append(d)
-            todo.extend(plan.cells[d].deps)
-    return out
 
 
 def parse_list(text: str | Sequence[str]) -> tuple[str, ...]:
