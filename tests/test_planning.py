@@ -192,6 +192,17 @@ def test_unknown_planner_and_bad_settings_are_one_line_errors():
         get_planner("mppi", samples=4, elites=8)
 
 
+def test_set_reads_numbers_in_exponent_notation_as_numbers():
+    from swmctl.planning.commands import parse_settings
+
+    got = parse_settings(["lr=1e-6", "clip=2.5E3", "iterations=10", "temperature=0.1", "name=e5", "x=1.0e-2"])
+    assert got == {"lr": 1e-6, "clip": 2500.0, "iterations": 10, "temperature": 0.1, "name": "e5", "x": 0.01}
+    assert isinstance(got["iterations"], int)
+    assert get_planner("gradient", **parse_settings(["lr=1e-6"])).lr == 1e-6
+    with pytest.raises(SwmctlError, match="key=value"):
+        parse_settings(["lr"])
+
+
 def test_agent_executes_a_few_actions_and_advances_subgoals_on_zero_horizon_answers():
     model = StubModel()
     first = Subgoal("first", (Term(DONE, True, 1.0, done=True),))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -25,17 +26,29 @@ console = Console()
 
 
 def parse_settings(items: Sequence[str] | None) -> dict[str, Any]:
-    """``key=value`` pairs (values read as YAML scalars: 8, 0.1, true) -> dict."""
+    """``key=value`` pairs (values read as YAML scalars: 8, 0.1, 1e-6, true) -> dict."""
     out: dict[str, Any] = {}
     for item in items or []:
         key, sep, raw = item.partition("=")
         if not sep or not key.strip():
             raise SwmctlError(f"--set expects key=value, got {item!r}")
         try:
-            out[key.strip()] = yaml.safe_load(raw)
+            value = yaml.safe_load(raw)
         except yaml.YAMLError:
             raise SwmctlError(f"--set {item!r}: cannot read the value") from None
+        out[key.strip()] = _exponent_float(value)
     return out
+
+
+_EXPONENT_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
+def _exponent_float(value: Any) -> Any:
+    """YAML 1.1 (PyYAML) reads ``1e-6`` as a string (its floats need a dot: ``1.0e-6``); a user
+    typing ``--set lr=1e-6`` means the number."""
+    if isinstance(value, str) and _EXPONENT_FLOAT.fullmatch(value.strip()):
+        return float(value)
+    return value
 
 
 def planner_settings(name: str, world: str, overrides: dict[str, Any]) -> dict[str, Any]:
