@@ -48,8 +48,9 @@ def collect(
     workers: int = typer.Option(1, min=1, help="Worker processes."),
     ood: bool = typer.Option(False, "--ood", help="Out-of-distribution variant (LangTable: novel block set; "
                              "OGBench: new background colour)."),
-    noise_scale: Optional[float] = typer.Option(None, help="Noisy expert: std of Gaussian action noise "
-                                                "(in action units; default per world)."),
+    noise_scale: Optional[float] = typer.Option(None, help="Noisy expert, or --policy diffusion: std of "
+                                                "Gaussian action noise (in action units; default per world and "
+                                                "policy: LangTable diffusion 0.003, OGBench diffusion 0.05)."),
     random_prob: Optional[float] = typer.Option(None, help="Noisy expert: probability of a uniform random action."),
     max_steps: Optional[int] = typer.Option(None, help="Episode length (default: the world's, e.g. 120 for LangTable)."),
     episodes_per_shard: int = typer.Option(50, min=1, help="Episodes per HDF5 shard."),
@@ -61,7 +62,9 @@ def collect(
     branch_kinds: Optional[str] = typer.Option(None, help="The kinds of the --branches chunks of every point, in "
                                                "order, kind*n repeating one, e.g. 'policy*4,oracle,push_away*2,"
                                                "oracle_noise' (LangTable: oracle, oracle_noise, oracle_rotated, "
-                                               "other_push, other_reach, sweep, random, policy, push_away). "
+                                               "other_push, other_reach, sweep, random, policy, push_away; "
+                                               "OGBench: oracle, oracle_noise, oracle_rotated, oracle_flipped, "
+                                               "other_grasp, other_stack, other_reach, random, policy). "
                                                "Default: the world's mix (half base-policy samples with "
                                                "--policy-run)."),
     policy_run: Optional[Path] = typer.Option(None, help="--policy diffusion: the base-policy run folder "

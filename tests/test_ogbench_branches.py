@@ -186,7 +186,11 @@ def test_stored_branch_labels_match_their_qpos(tmp_path) -> None:  # noqa: ANN00
     (["--branches", "0"], "--branches must be >= 1"),
     (["--branches", "3", "--branch-every", "0"], "--branch-every must be >= 1"),
     (["--branches", "3", "--branch-horizon", "-2"], "--branch-horizon must be >= 1"),
-    (["--policy", "diffusion"], "not available for env ogbench"),
+    (["--policy", "diffusion"], "needs --policy-run"),
+    (["--policy", "expert", "--policy-run", "/nonexistent/run"], "only applies to --policy diffusion"),
+    (["--policy", "diffusion", "--policy-run", "/nonexistent/run"], "no such policy folder"),
+    (["--policy", "diffusion", "--policy-run", "/nonexistent/run", "--random-prob", "0.1"], "--random-prob"),
+    (["--branches", "2", "--branch-kinds", "policy*2"], "needs --policy diffusion"),
 ])
 def test_bad_branch_options_are_one_line_exit_2(tmp_path, args: list[str], msg: str) -> None:  # noqa: ANN001
     out = tmp_path / "c"
@@ -197,3 +201,61 @@ def test_bad_branch_options_are_one_line_exit_2(tmp_path, args: list[str], msg: 
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and msg in lines[0], r.stderr
     assert not out.exists()
+
+
+class PixelProposer:
+    """A stand-in base policy: its chunks depend on the pixels of the last frame it observed and
+    on its generator, and it records every frame it was shown."""
+
+    def reset(self) -> None:
+        self.frames: list[np.ndarray] = []
+        self.proposed: list[np.ndarray] = []
+
+    def observe(self, frame, info) -> None:  # noqa: ANN001
+        assert frame is not None and frame.dtype == np.uint8
+        self.frames.append(frame.copy())
+
+    def propose(self, n: int, generator) -> np.ndarray:  # noqa: ANN001
+        import torch
+
+        m = float(self.frames[-1][::5, ::5].mean())
+        k = np.arange(16 * 5, dtype=np.float64).reshape(16, 5)
+        noise = torch.rand((n, 16, 5), generator=generator).numpy()
+        out = (np.sin(k * 0.37 + m * 3.1)[None] * 0.9 + 0.6 * (noise - 0.5)).astype(np.float32)
+        self.proposed.append(out)
+        return out
+
+
+def _policy_trunk(seed: int, **kw):  # noqa: ANN003, ANN202
+    cfg = _cfg(policy="diffusion", policy_run="stub", max_steps=12, **kw)
+    prop = PixelProposer()
+    ep, timings = WORLD.collect_episode(cfg, seed, proposer=prop)
+    return ep, timings, prop
+
+
+def test_a_base_policy_drives_the_trunk_on_the_evaluation_envs_frames() -> None:
+    from swmctl.envs.ogbench_cube.gym_env import CubeWorldEnv
+
+    plain, _, prop = _policy_trunk(5, noise_scale=0.0)
+    branched, tm, _ = _policy_trunk(5, noise_scale=0.0, branches=4, branch_every=6, branch_horizon=5)
+    again, _, _ = _policy_trunk(5, noise_scale=0.0, branches=4, branch_every=6, branch_horizon=5)
+    assert plain.attrs["policy"] == "diffusion" and plain.num_steps == 12 and plain.rgb.shape[0] == 13
+    # the frames the policy read are the stored ones, rendered as a closed-loop evaluation renders them
+    assert np.array_equal(np.stack(prop.frames), plain.rgb)
+    env = CubeWorldEnv(task="stack_blue_yellow")
+    first, _ = env.reset(seed=5)
+    assert np.array_equal(first, plain.rgb[0])
+    # without noise the trunk executes the first 4 actions of each proposal
+    chunks = np.concatenate([p[0, :4] for p in prop.proposed[:3]])
+    assert np.allclose(plain.actions, np.clip(chunks, -1, 1), atol=1e-6)
+    # branches draw from their own streams: the trunk is the same with them, and by seed
+    assert np.array_equal(plain.actions, branched.actions) and np.array_equal(plain.rgb, branched.rgb)
+    assert np.array_equal(branched.branches.actions, again.branches.actions)
+    br = branched.branches
+    kinds = [br.kinds[k] for k in br.kind]
+    assert kinds == (["policy"] * 2 + branch_plan(2)) * 2 and tm.branch_states == 2 * 4 * 5
+    for i in np.flatnonzero(br.start >= 0):  # every branch starts from the trunk's state at its point
+        t = int(br.start[i])
+        assert np.array_equal(br.states["qpos"][i, 0], plain.states["qpos"][t])
+    noisy, _, _ = _policy_trunk(5, noise_scale=0.1)
+    assert not np.allclose(noisy.actions, plain.actions) and np.all(np.abs(noisy.actions) <= 1.0)

@@ -90,7 +90,7 @@ def get_planner(name: str, **settings: Any) -> Planner:
 
 
 def _load_builtin() -> None:
-    from swmctl.planning import avd, gradient, mppi  # noqa: F401  (registers them)
+    from swmctl.planning import avd, gradient, mppi, select  # noqa: F401  (registers them)
 
 
 def check_planner_settings(name: str, cls: type, settings: dict[str, Any]) -> dict[str, Any]:

@@ -10,8 +10,13 @@ With ``cfg.branches``, every ``cfg.branch_every`` trunk steps ``cfg.branches`` a
 of ``cfg.branch_horizon`` 10 Hz actions are rolled out (physics only) from the trunk state and
 stored as ``Episode.branches`` (see :mod:`branches`).
 
-Policies: expert, noisy, play, random, and ``mix`` (the paper's suboptimal data: even seeds run
-the noisy expert, odd seeds run play; ``attrs["sub_policy"]`` says which).
+Policies: expert, noisy, play, random, ``mix`` (the paper's suboptimal data: even seeds run
+the noisy expert, odd seeds run play; ``attrs["sub_policy"]`` says which), and ``diffusion``: a
+trained base policy (``cfg.policy_run``) drives the trunk as in a closed-loop evaluation (the
+frames it reads are rendered as :class:`~swmctl.envs.ogbench_cube.gym_env.CubeWorldEnv` renders
+them, a proposal every ``POLICY_EXECUTE`` actions, Gaussian noise ``cfg.noise_scale`` on each
+executed action), so that the states and chunks a planner scores are in the data; half of each
+point's branches are then the base's own samples.
 
 ``cfg.extra``: ``{"render": "replay"}`` (default: replay with shadows off, the arm links hidden
 and no MSAA), ``"replay_full"`` (replay with OGBench's default visuals) or ``"inline"`` (OGBench's
@@ -41,8 +46,12 @@ from swmctl.envs.ogbench_cube.tasks import CUBE_NAMES, Task, parse_task
 from swmctl.errors import SwmctlError
 
 MAX_STEPS = 200  # paper: 200 steps at 10 Hz
-POLICIES: tuple[str, ...] = ("expert", "noisy", "play", "random", "mix")
-NEEDS_TASK = ("expert", "noisy", "mix")
+POLICIES: tuple[str, ...] = ("expert", "noisy", "play", "random", "mix", "diffusion")
+NEEDS_TASK = ("expert", "noisy", "mix", "diffusion")
+POLICY_EXECUTE = 4  # --policy diffusion: actions executed per proposal (the planners' loop)
+# --policy diffusion: std of the Gaussian noise on each executed action (actions lie in [-1, 1]);
+# the base's own samples already vary, the noise only widens the states the trunk visits
+DEFAULT_POLICY_NOISE = 0.05
 NOISY = ("noisy", "mix")
 RENDER_MODES = ("replay", "replay_full", "inline")
 
@@ -82,14 +91,18 @@ class OGBenchCubeWorld:
     policies = POLICIES
 
     def check_config(self, cfg: CollectConfig) -> CollectConfig:
-        if cfg.policy == "diffusion" or cfg.policy_run:
-            raise SwmctlError("--policy diffusion / --policy-run are not available for env ogbench (langtable only)")
         if cfg.policy not in POLICIES:
             raise SwmctlError(f"unknown policy {cfg.policy!r} for env ogbench: choose one of {', '.join(POLICIES)}")
+        diffusion = cfg.policy == "diffusion"
+        if diffusion and not cfg.policy_run:
+            raise SwmctlError("--policy diffusion needs --policy-run RUN_DIR (a base policy made by "
+                              "'swmctl train --kind policy')")
+        if not diffusion and cfg.policy_run:
+            raise SwmctlError(f"--policy-run only applies to --policy diffusion, not {cfg.policy}")
         cfg.check_branches()
         from swmctl.envs.ogbench_cube.branches import KINDS as BRANCH_KINDS
 
-        cfg.check_branch_kinds(BRANCH_KINDS, has_policy=False)
+        cfg.check_branch_kinds(BRANCH_KINDS, has_policy=diffusion)
         task: str | None = None
         if cfg.task is not None:
             task = parse_task(cfg.task).name
@@ -99,10 +112,16 @@ class OGBenchCubeWorld:
         if cfg.policy in NOISY:
             noise = DEFAULT_NOISE_SCALE if noise is None else float(noise)
             rand = DEFAULT_RANDOM_PROB if rand is None else float(rand)
-            if noise < 0 or not 0 <= rand <= 1:
+            if not (np.isfinite(noise) and noise >= 0) or not 0 <= rand <= 1:
                 raise SwmctlError(f"need noise_scale >= 0 and 0 <= random_prob <= 1, got {noise}, {rand}")
+        elif diffusion:
+            if rand is not None:
+                raise SwmctlError("--random-prob applies to policies noisy and mix, not 'diffusion'")
+            noise = DEFAULT_POLICY_NOISE if noise is None else float(noise)
+            if not (np.isfinite(noise) and noise >= 0):
+                raise SwmctlError(f"--noise-scale must be a finite number >= 0, got {cfg.noise_scale}")
         elif noise is not None or rand is not None:
-            raise SwmctlError(f"--noise-scale/--random-prob apply to policies noisy and mix, not {cfg.policy!r}")
+            raise SwmctlError(f"--noise-scale/--random-prob apply to policies noisy, mix and diffusion, not {cfg.policy!r}")
         steps = MAX_STEPS if cfg.max_steps is None else int(cfg.max_steps)
         if steps < 1:
             raise SwmctlError(f"--max-steps must be >= 1, got {steps}")
@@ -115,10 +134,14 @@ class OGBenchCubeWorld:
             raise SwmctlError(f"unknown render mode {extra['render']!r}: choose one of {', '.join(RENDER_MODES)}")
         return replace(cfg, task=task, noise_scale=noise, random_prob=rand, max_steps=steps, extra=extra)
 
-    def collect_episode(self, cfg: CollectConfig, seed: int) -> tuple[Episode, EpisodeTimings]:
+    def collect_episode(self, cfg: CollectConfig, seed: int, proposer: Any = None) -> tuple[Episode, EpisodeTimings]:
+        """One trunk episode (and its branches when ``cfg.branches``); ``proposer`` (a
+        :class:`~swmctl.policies.proposer.PolicyProposer`) drives ``--policy diffusion``."""
         from swmctl.envs.ogbench_cube.render import get_renderer
 
         cfg = self.check_config(cfg)
+        if (cfg.policy == "diffusion") != (proposer is not None):
+            raise SwmctlError("--policy diffusion, and only it, needs a base-policy proposer")
         t_start = time.perf_counter()
         timings = EpisodeTimings()
         policy_name = sub_policy(cfg.policy, seed)
@@ -128,7 +151,12 @@ class OGBenchCubeWorld:
         if mode == "inline":
             _time_renders(env, render_s)
 
-        sim = simulate(cfg, seed, env, record_frames=(mode == "inline"))
+        if proposer is not None:
+            sim = simulate_policy(cfg, seed, proposer)
+            render_s[0] = sim.render_seconds
+            mode = "inline"  # the frames the policy read are the episode's frames
+        else:
+            sim = simulate(cfg, seed, env, record_frames=(mode == "inline"))
         timings.physics = sim.seconds - render_s[0]
         states, success = sim.states, sim.success
 
@@ -148,6 +176,8 @@ class OGBenchCubeWorld:
         }
         if policy_name == "noisy":
             attrs["noise_xi"] = float(getattr(sim.policy, "xi", 0.0))
+        if proposer is not None:
+            attrs.update(render=cfg.extra["render"], policy_run=str(cfg.policy_run), noise_scale=float(cfg.noise_scale))
         ep = Episode(seed=int(seed), rgb=rgb, actions=sim.actions, states=states, attrs=attrs, branches=sim.branches)
         timings.branch, timings.branch_states = sim.branch_seconds, sim.branch_states
         timings.total = time.perf_counter() - t_start
@@ -196,6 +226,7 @@ class SimResult:
     branches: BranchSet | None = None  # counterfactual chunks (cfg.branches > 0)
     branch_seconds: float = 0.0
     branch_states: int = 0  # simulated branch steps
+    render_seconds: float = 0.0  # frames rendered while simulating (a base-policy trunk)
 
 
 def simulate(cfg: CollectConfig, seed: int, env: Any | None = None, record_frames: bool = False) -> SimResult:
@@ -238,6 +269,92 @@ def simulate(cfg: CollectConfig, seed: int, env: Any | None = None, record_frame
                      frames=frames, seconds=seconds, policy=policy,
                      branches=None if roller is None else roller.branch_set(), branch_seconds=branch_s,
                      branch_states=0 if roller is None else roller.steps)
+
+
+_POLICY_ENVS: dict[bool, Any] = {}
+
+
+def _policy_env(ood: bool) -> Any:
+    """The per-process evaluation env a base-policy trunk runs in (cached: it builds a renderer)."""
+    env = _POLICY_ENVS.get(ood)
+    if env is None:
+        from swmctl.envs.ogbench_cube.gym_env import CubeWorldEnv
+
+        env = _POLICY_ENVS[ood] = CubeWorldEnv(task=None, ood=ood, max_steps=10**9)
+    return env
+
+
+def simulate_policy(cfg: CollectConfig, seed: int, proposer: Any) -> SimResult:
+    """A base-policy trunk from ``reset(seed)``: ``proposer`` reads the frames the evaluation env
+    renders, proposes every ``POLICY_EXECUTE`` actions, and each executed action gets Gaussian
+    noise of std ``cfg.noise_scale``. Its branches' oracle kinds use the task's expert, reset at
+    each branch point (a base policy has no oracle of its own); its policy branches are fresh
+    samples of the base from the branch point. The trunk's and the branches' randomness are
+    separate streams of the seed, so the trunk is the same with or without branches."""
+    import torch
+
+    from swmctl.envs.ogbench_cube.branches import BranchRoller, shadow_env
+    from swmctl.envs.ogbench_cube.oracles import ExpertPolicy
+    from swmctl.envs.ogbench_cube.predicates import compute_states, success_per_step
+
+    env = _policy_env(cfg.ood)
+    if cfg.branches:
+        shadow_env()
+    assert cfg.task is not None  # check_config: diffusion needs --task
+    task = parse_task(cfg.task)
+    t0 = time.perf_counter()
+    np.random.seed(seed)  # the expert oracles of the branch points draw from the global RNG
+    rng = np.random.default_rng([seed, 1])
+    gen = torch.Generator().manual_seed(int(seed))
+    branch_rng, branch_gen = np.random.default_rng([seed, 2]), torch.Generator().manual_seed(int(seed) + 1)
+    render_s = time.perf_counter()
+    frame, info = env.reset(seed=seed)
+    render_s = time.perf_counter() - render_s
+    proposer.reset()
+    proposer.observe(frame, info)
+    ob, raw = env.sim_reading
+    cm = _contact_model(env.sim)
+    roller = (BranchRoller(env.sim, cfg.branches, cfg.branch_horizon, task, cm, kinds=policy_branch_kinds(cfg),
+                           propose=lambda n: proposer.propose(n, branch_gen)) if cfg.branches else None)
+    branch_s = 0.0
+    frames, qpos, qvel, actions = [frame], [raw["qpos"]], [raw["qvel"]], []
+    chunk: list[np.ndarray] = []
+    for step in range(int(cfg.max_steps or MAX_STEPS)):
+        if roller is not None and step % cfg.branch_every == 0:
+            tb = time.perf_counter()
+            oracle = ExpertPolicy(task)
+            oracle.reset(env.sim, ob, raw)
+            roller.roll(step, oracle, ob, raw, branch_rng)
+            branch_s += time.perf_counter() - tb
+        if not chunk:
+            chunk = list(np.asarray(proposer.propose(1, gen))[0][:POLICY_EXECUTE])
+        action = np.clip(chunk.pop(0) + rng.normal(0.0, cfg.noise_scale, 5), -1.0, 1.0).astype(np.float32)
+        tr = time.perf_counter()
+        frame, _, _, _, info = env.step(action)
+        render_s += time.perf_counter() - tr  # the step's physics is in here too: a small share
+        proposer.observe(frame, info)
+        ob, raw = env.sim_reading
+        frames.append(frame)
+        actions.append(action)
+        qpos.append(raw["qpos"])
+        qvel.append(raw["qvel"])
+    seconds = time.perf_counter() - t0 - branch_s
+    states, pads = compute_states(cm.model, np.asarray(qpos, np.float64), np.asarray(qvel, np.float64), contacts=cm)
+    return SimResult(actions=np.asarray(actions, np.float32), states=states, success=success_per_step(task, states, pads),
+                     frames=frames, seconds=seconds, policy=proposer,
+                     branches=None if roller is None else roller.branch_set(), branch_seconds=branch_s,
+                     branch_states=0 if roller is None else roller.steps, render_seconds=render_s)
+
+
+def policy_branch_kinds(cfg: CollectConfig) -> list[str]:
+    """The branch kinds of a base-policy trunk: ``cfg.branch_kinds``, else half (rounded up) the
+    base's own samples and the rest the world's mix."""
+    from swmctl.envs.ogbench_cube.branches import branch_plan
+
+    if cfg.branch_kinds:
+        return list(cfg.branch_kinds)
+    n_policy = (cfg.branches + 1) // 2
+    return ["policy"] * n_policy + branch_plan(cfg.branches - n_policy)
 
 
 _CONTACTS: dict[int, Any] = {}
