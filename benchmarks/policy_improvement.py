@@ -52,7 +52,8 @@ def parser() -> argparse.ArgumentParser:
         add(f"--{kind}-config", default=None, help=f"{kind} training YAML (as for swmctl train --kind {kind})")
     add("--train-set", action="append", default=[], metavar="KIND.KEY=VALUE",
         help="a training option of policy, idql or avd, e.g. idql.max_minutes=30")
-    add("--planner", default="gradient", choices=("gradient", "mppi"), help="the SWM column's planner")
+    add("--planner", default="gradient", choices=("gradient", "mppi", "select"),
+        help="the SWM column's planner (select: the best of --proposals base-policy samples, unrefined)")
     add("--proposals", type=int, default=1, help="base-policy samples per plan of the SWM column")
     add("--set", action="append", default=[], help="SWM planner setting key=value (default: the paper's)")
     add("--objective", choices=("logprob", "prob"), default=None,

@@ -271,7 +271,8 @@ def eval_cmd(
                                                 "subgoal of a multi-step task to switch policies with the subgoal. "
                                                 "Default when neither --model nor --policy is given: the task's "
                                                 "shipped base policy, if one is shipped."),
-    planner: str = typer.Option("auto", help="auto | mppi | gradient | avd (MPPI on AVD-predicted frames, --avd) | "
+    planner: str = typer.Option("auto", help="auto | mppi | gradient | select (the best of --proposals base-policy "
+                                "samples, unrefined) | avd (MPPI on AVD-predicted frames, --avd) | "
                                 "idql (--policy IDQL_RUN acts alone) | none (the base policy alone). auto: "
                                 "gradient ascent from the best of --proposals (8) base-policy samples when a "
                                 "base policy proposes (one, or one per subgoal; the better of the planners measured, "

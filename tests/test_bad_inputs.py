@@ -250,6 +250,7 @@ PLAN = ("plan", "--task", "reach_blue_cube", "--set", "iterations=1", "--set", "
     (lambda d: (*PLAN, "--model", d / "run", "--image", d / "frame.png", "--horizon", "0"), "--horizon must be >= 1"),
     (lambda d: (*EVAL, "--model", d / "run", "--out", "e", "--max-steps", "0"), "--max-steps must be >= 1"),
     (lambda d: (*EVAL, "--model", d / "run", "--out", "e", "--proposals", "0"), "--proposals must be >= 1"),
+    (lambda d: (*EVAL, "--model", d / "run", "--out", "e", "--planner", "select"), "--planner select picks the best"),
     (lambda d: (*EVAL, "--model", d / "run", "--out", "e", "--objective", "p"), "unknown objective 'p'"),
     (lambda d: (*PLAN, "--model", d / "run", "--image", d / "frame.png", "--objective", "log"), "unknown objective"),
     (lambda d: ("make-saqa", d / "play", "--out", "s", "--seed", "-1"), "--seed must be >= 0"),

@@ -166,6 +166,21 @@ def test_proposals_outside_the_bounds_are_clamped_and_bad_ones_rejected():
         get_planner("gradient").plan(v, np.full((16, 2), np.nan, np.float32))
 
 
+def test_select_returns_the_best_proposal_unchanged_and_needs_proposals():
+    v = value_fn()  # the stub's desired answer grows with pushing right
+    props = np.zeros((4, 16, 2), np.float32)
+    props[:, :, 0] = np.array([-0.02, 0.01, 0.025, -0.01], np.float32)[:, None]
+    res = get_planner("select").plan(v, props)
+    with torch.no_grad():
+        values = v(torch.from_numpy(props))
+    assert int(values.argmax()) == 2 and np.array_equal(res.actions, props[2])
+    assert res.value == pytest.approx(float(values[2])) and res.value_before == pytest.approx(float(values[0]))
+    assert res.model_calls == 2  # the first proposal's value, then all of them in one pass
+    for bad in (None, props[:1]):
+        with pytest.raises(SwmctlError, match="best of a base policy's samples"):
+            get_planner("select").plan(v, bad)
+
+
 def test_mppi_is_deterministic_by_seed():
     def run(seed):
         return get_planner("mppi").plan(value_fn(), None, torch.Generator().manual_seed(seed)).actions

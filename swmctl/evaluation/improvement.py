@@ -163,8 +163,8 @@ class TableConfig:
             bad = sorted(set(values) - set(known))
             if bad:
                 raise SwmctlError(f"{name}: unknown {', '.join(bad)}; choose from {', '.join(known)}")
-        if self.planner not in ("gradient", "mppi"):
-            raise SwmctlError(f"--planner must be gradient or mppi, got {self.planner!r}")
+        if self.planner not in ("gradient", "mppi", "select"):
+            raise SwmctlError(f"--planner must be gradient, mppi or select, got {self.planner!r}")
         from swmctl.planning.spec import check_done_threshold, check_objective
 
         check_objective(self.objective)
@@ -173,6 +173,8 @@ class TableConfig:
         for name in ("proposals", "avd_proposals", "workers"):
             if getattr(self, name) < 1:
                 raise SwmctlError(f"--{name.replace('_', '-')} must be >= 1")
+        if self.planner == "select" and self.proposals < 2:
+            raise SwmctlError("--planner select picks the best of --proposals base-policy samples: give --proposals N >= 2")
         if set(self.idql_settings) - {"samples"}:
             raise SwmctlError(f"--idql-set: unknown {', '.join(sorted(set(self.idql_settings) - {'samples'}))} "
                               "(known: samples)")

@@ -159,7 +159,7 @@ def default_planning(planner: str | None, proposals: int | None, n_policies: int
     if planner == AUTO_PLANNER:
         planner = "gradient" if n_policies >= 1 else "mppi"
     if proposals is None:
-        proposals = DEFAULT_POLICY_PROPOSALS if planner == "gradient" and n_policies >= 1 else 1
+        proposals = DEFAULT_POLICY_PROPOSALS if planner in ("gradient", "select") and n_policies >= 1 else 1
     return planner, proposals
 
 
@@ -198,6 +198,9 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
         chosen_note = f"planner: {planner}{best_of} (the default with a base policy; --planner / --proposals choose)"
     if proposals != 1 and first is None:
         raise SwmctlError("--proposals applies with --policy RUN_DIR (base-policy samples) only")
+    if planner == "select" and (first is None or proposals < 2):
+        raise SwmctlError("--planner select picks the best of a base policy's samples: give --policy RUN_DIR "
+                          "and --proposals N >= 2 (default 8)")
     ckpt = resolve_checkpoint(model) if model is not None else None
     from swmctl.policies.proposer import resolve_policy_checkpoint
 
