@@ -306,9 +306,10 @@ class FlippingWorldModel:
         return p[:, None, None].expand(len(a), len(prefixes), len(questions))
 
 
-@pytest.mark.parametrize("planner, settings", [(None, {}), ("gradient", {"iterations": 1})])
-def test_multistep_closed_loop_switches_subgoal_and_policy_on_zero_horizon_answers(planner, settings, tmp_path,
-                                                                                     monkeypatch):
+@pytest.mark.parametrize("planner, settings, proposals", [(None, {}, 1), ("gradient", {"iterations": 1}, 1),
+                                                        ("select", {}, 2)])
+def test_multistep_closed_loop_switches_subgoal_and_policy_on_zero_horizon_answers(planner, settings, proposals,
+                                                                                     tmp_path, monkeypatch):
     from swmctl.policies.proposer import PolicyProposer
 
     stub = FlippingWorldModel(flip_after=2)
@@ -320,7 +321,7 @@ def test_multistep_closed_loop_switches_subgoal_and_policy_on_zero_horizon_answe
         tiny_policy(seed=i).save(tmp_path / f"policy{i}")
     cfg = EvalConfig(world="langtable", task=MS1, seeds=(6000,), model="stub", planner=planner,
                      planner_settings=settings, subgoal_policies=(str(tmp_path / "policy0"), str(tmp_path / "policy1")),
-                     max_steps=16)
+                     max_steps=16, proposals=proposals)
     info = evaluate(cfg, tmp_path / "ev")
     rec = info["per_episode"][0]
     assert rec["steps"] == 16 and rec["subgoal_reached"] == 1
