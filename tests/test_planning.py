@@ -218,6 +218,18 @@ def test_set_reads_numbers_in_exponent_notation_as_numbers():
         parse_settings(["lr"])
 
 
+def test_yaml_configs_read_exponent_floats_as_numbers(tmp_path):
+    import yaml
+
+    from swmctl.utils.io import read_yaml_mapping, yaml_load
+
+    (tmp_path / "c.yaml").write_text("lr: 3e-4\nsteps: 10\nwd: 1.0e-2\nname: 1e\nbig: -2E+3\nv: 1.5\n")
+    assert read_yaml_mapping(tmp_path / "c.yaml") == {"lr": 3e-4, "steps": 10, "wd": 0.01, "name": "1e",
+                                                     "big": -2000.0, "v": 1.5}
+    assert yaml.safe_load("x: 1e-4") == {"x": "1e-4"}  # PyYAML itself is unchanged
+    assert yaml_load("[yes, 0x10, .inf]") == [True, 16, float("inf")]  # the rest is YAML 1.1 as before
+
+
 def test_agent_executes_a_few_actions_and_advances_subgoals_on_zero_horizon_answers():
     model = StubModel()
     first = Subgoal("first", (Term(DONE, True, 1.0, done=True),))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -16,7 +15,7 @@ from rich.table import Table
 
 from swmctl.errors import SwmctlError
 from swmctl.utils import validate
-from swmctl.utils.io import atomic_path
+from swmctl.utils.io import atomic_path, yaml_load
 from swmctl.utils.lock import FolderLock
 from swmctl.utils.outdirs import check_out_file, check_out_folder
 from swmctl.utils.threads import apply_threads
@@ -33,22 +32,10 @@ def parse_settings(items: Sequence[str] | None) -> dict[str, Any]:
         if not sep or not key.strip():
             raise SwmctlError(f"--set expects key=value, got {item!r}")
         try:
-            value = yaml.safe_load(raw)
+            out[key.strip()] = yaml_load(raw)
         except yaml.YAMLError:
             raise SwmctlError(f"--set {item!r}: cannot read the value") from None
-        out[key.strip()] = _exponent_float(value)
     return out
-
-
-_EXPONENT_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
-
-
-def _exponent_float(value: Any) -> Any:
-    """YAML 1.1 (PyYAML) reads ``1e-6`` as a string (its floats need a dot: ``1.0e-6``); a user
-    typing ``--set lr=1e-6`` means the number."""
-    if isinstance(value, str) and _EXPONENT_FLOAT.fullmatch(value.strip()):
-        return float(value)
-    return value
 
 
 def planner_settings(name: str, world: str, overrides: dict[str, Any]) -> dict[str, Any]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -78,6 +79,29 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
         raise
 
 
+_YAML_LOADER: Any = None
+
+
+def yaml_load(text: str) -> Any:
+    """``yaml.safe_load`` that reads exponent floats without a dot (``1e-4``, ``3E5``) as numbers.
+
+    PyYAML implements YAML 1.1, whose floats need a dot (``1.0e-4``): ``lr: 1e-4`` would be the
+    string "1e-4". Every YAML swmctl reads (configs, task specs, templates, ``--set`` values)
+    goes through here."""
+    global _YAML_LOADER
+    import yaml
+
+    if _YAML_LOADER is None:
+        class Loader(yaml.SafeLoader):
+            pass
+
+        Loader.add_implicit_resolver(  # copies SafeLoader's resolvers first: SafeLoader is untouched
+            "tag:yaml.org,2002:float", re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+            list("-+0123456789"))
+        _YAML_LOADER = Loader
+    return yaml.load(text, Loader=_YAML_LOADER)  # noqa: S506 (a SafeLoader subclass)
+
+
 def read_yaml_mapping(path: str | os.PathLike, what: str = "config") -> dict[str, Any]:
     """A YAML file holding a mapping (empty file: {}); unreadable or malformed files raise one line."""
     import yaml
@@ -86,7 +110,7 @@ def read_yaml_mapping(path: str | os.PathLike, what: str = "config") -> dict[str
 
     p = Path(path)
     try:
-        data = yaml.safe_load(p.read_text()) or {}
+        data = yaml_load(p.read_text()) or {}
     except OSError as e:
         raise SwmctlError(f"cannot read {what} {p}: {e.strerror}") from None
     except yaml.YAMLError as e:

@@ -27,6 +27,7 @@ import yaml
 
 from swmctl.data.saqa.family import Family
 from swmctl.errors import SwmctlError
+from swmctl.utils.io import yaml_load
 
 POLARITIES = {"positive": False, "negative": True}  # -> negated
 
@@ -102,7 +103,7 @@ def parse_family_templates(family: Family, items: Any, where: str) -> tuple[Temp
 def load_template_file(path: Path, families: dict[str, Family]) -> dict[str, tuple[Template, ...]]:
     """Load and validate one world's template file against the family registry."""
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml_load(path.read_text())
     except OSError as e:
         raise SwmctlError(f"cannot read template file {path}: {e}") from None
     except yaml.YAMLError as e:
