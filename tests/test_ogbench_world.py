@@ -155,3 +155,27 @@ def test_gymnasium_env_checker() -> None:
     assert np.array_equal(f0, f1)
     _, r, term, trunc, _ = env.step(np.zeros(5, np.float32))
     assert r == 0.0 and not term and not trunc
+
+
+def test_stacking_reports_its_subgoal_progress() -> None:
+    """info["subgoal_index"] of a stacking task: 0, then 1 while the expert holds the cube, 2 on
+    success; a reach task has none."""
+    from swmctl.envs.ogbench_cube.gym_env import CubeWorldEnv
+    from swmctl.envs.ogbench_cube.oracles import ExpertPolicy
+
+    env = CubeWorldEnv(task="stack_blue_yellow", max_steps=120, terminate_on_success=True)
+    env.render_frames = False
+    _, info = env.reset(seed=2)
+    assert info["subgoal_index"] == 0 and [g["kind"] for g in info["task"]["subgoals"]] == ["grasp", "place"]
+    oracle = ExpertPolicy(env.task)
+    oracle.reset(env.sim, *env.sim_reading)
+    seen = [0]
+    for _ in range(120):
+        _, _, term, trunc, info = env.step(oracle.act(env.sim, *env.sim_reading))
+        held = bool(info["state"]["grasped"][env.task.cube])
+        assert info["subgoal_index"] == (2 if info["success"] else int(held))
+        seen.append(info["subgoal_index"])
+        if term or trunc:
+            break
+    assert term and seen[-1] == 2 and 1 in seen and seen.index(1) < seen.index(2)
+    assert "subgoal_index" not in CubeWorldEnv(task="reach_red").reset(seed=2)[1]

@@ -8,6 +8,11 @@
 reward is 1.0 on steps where the task succeeds (0.0 without a task); ``terminated`` is that
 success when ``terminate_on_success``; ``truncated`` after ``max_steps`` actions. With
 ``env.render_frames = False`` a step returns None for the frame and skips the camera.
+
+A stacking task also reports its two subgoals as the task spec has them (grasp the cube, put it
+on the other): ``info["task"]`` names them and ``info["subgoal_index"]`` is the privileged
+progress now (0; 1 while the cube is grasped; 2 on success), so that an evaluation can tell a
+completion test's switch made while the cube was not held from one made on time.
 """
 
 from __future__ import annotations
@@ -70,7 +75,11 @@ class CubeWorldEnv(gym.Env):
         pads = st.pop("pad_touching")
         ok = self.task is not None and task_success(self.task, st["cube_pos"], st["cube_touching"], pads)
         self._frame = self._renderer.render(st["qpos"], st["qvel"]) if render else None
-        return self._frame, {"state": st, "success": bool(ok)}, bool(ok)
+        info_out: dict[str, Any] = {"state": st, "success": bool(ok)}
+        if self.task is not None and self.task.kind == "stack":
+            info_out["task"] = {"name": self.task.name, "subgoals": [{"kind": "grasp"}, {"kind": "place"}]}
+            info_out["subgoal_index"] = 2 if ok else int(bool(st["grasped"][self.task.cube]))
+        return self._frame, info_out, bool(ok)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
