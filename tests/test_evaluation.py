@@ -328,3 +328,24 @@ def test_done_threshold_overrides_every_subgoal_and_is_checked(tiny_model, tmp_p
     assert _cfg(tiny_model, done_threshold=0.5).identity()["done_threshold"] == 0.5
     with pytest.raises(SwmctlError, match="done-threshold"):
         evaluate(_cfg(tiny_model, done_threshold=1.5), tmp_path / "bad")
+
+
+@pytest.mark.skipif(not __import__("importlib").util.find_spec("ogbench"), reason="ogbench is not installed")
+def test_ogbench_default_planner_with_a_base_policy_is_the_best_of_8_unrefined(tmp_path):
+    """OGBench's --planner auto over a base policy: select from 8 samples (gradient ascent there
+    trades the base's successes for chunks the model overrates, docs/base-policy.md)."""
+    from swmctl.pretrained import default_world_model, policy_path
+
+    pol, model = policy_path("stack_blue_yellow"), default_world_model("ogbench")
+    r = subprocess.run([sys.executable, "-m", "swmctl", "eval", "--task", "stack_blue_yellow", "--policy", str(pol),
+                        "--model", str(model), "--seeds", "6000", "--max-steps", "8", "--videos", "0", "--no-progress",
+                        "--no-report", "--out", str(tmp_path / "ev")], capture_output=True, text=True, timeout=300,
+                       env={**__import__("os").environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"})
+    assert r.returncode == 0, r.stderr
+    saved = json.loads((tmp_path / "ev" / "eval_config.json").read_text())
+    assert (saved["planner"], saved["proposals"]) == ("select", 8)
+    assert "planner: select from the best of 8 base-policy samples (the default" in r.stderr
+    rec = json.loads(next((tmp_path / "ev" / "episodes").glob("*.json")).read_text())
+    # 8 steps = 2 plans; stacking's subgoal progress is recorded, as for LangTable's multi-step tasks
+    assert rec["plans"] == 2 and len(rec["true_subgoal_at_switch"]) == len(rec["subgoal_switch_steps"])
+    assert rec["true_subgoals_done"] in (0, 1, 2)

@@ -119,6 +119,12 @@ AUTO_PLANNER = "auto"
 # the model shipped after it (the graded ranking loss) to 57.2%.
 # The paper's setting is the same with 1 proposal.
 DEFAULT_POLICY_PROPOSALS = 8
+# The planner of ``--planner auto`` with a base policy, per world. OGBench: gradient ascent finds
+# stacking chunks the world model overrates (20 iterations at the paper's lr 0.2: 0/50 on two rows
+# where the bases alone succeed 7 and 3 times; 0/20 on held-out seeds with the fine-tuned model),
+# while picking the best of the base's own samples keeps the plan among chunks the base would
+# execute (held-out seeds 7000-7019: 4/20 against gradient's 0/20; docs/base-policy.md).
+AUTO_WITH_POLICY = {"langtable": "gradient", "ogbench": "select"}
 
 
 # With one base policy proposing and gradient ascent refining, the paper's objective (sum of W p)
@@ -139,12 +145,14 @@ def default_objective(planner: str | None, n_policies: int, objective: str | Non
     return objective
 
 
-def default_planning(planner: str | None, proposals: int | None, n_policies: int) -> tuple[str | None, int]:
+def default_planning(planner: str | None, proposals: int | None, n_policies: int,
+                     world: str = "langtable") -> tuple[str | None, int]:
     """What ``--planner auto`` and an omitted ``--proposals`` mean: with a base policy proposing
-    (one, or one per subgoal of a multi-step task, switched with the subgoal), gradient ascent
-    from the best of 8 of its samples; without one, MPPI and one proposal."""
+    (one, or one per subgoal of a multi-step task, switched with the subgoal), the world's
+    ``AUTO_WITH_POLICY`` planner over 8 of its samples (LangTable: gradient ascent from the best
+    of them; OGBench: the best of them, unrefined); without one, MPPI and one proposal."""
     if planner == AUTO_PLANNER:
-        planner = "gradient" if n_policies >= 1 else "mppi"
+        planner = AUTO_WITH_POLICY.get(world, "gradient") if n_policies >= 1 else "mppi"
     if proposals is None:
         proposals = DEFAULT_POLICY_PROPOSALS if planner in ("gradient", "select") and n_policies >= 1 else 1
     return planner, proposals
@@ -178,7 +186,7 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
     model, first = eval_defaults(task, model, policies[0] if policies else None, planner)
     auto = planner == AUTO_PLANNER
     n_policies = len(policies) or int(first is not None)
-    planner, proposals = default_planning(planner, proposals, n_policies)
+    planner, proposals = default_planning(planner, proposals, n_policies, world_of_task(task))
     chosen_note = None  # said once the inputs have checked out, so that an input error stays a single line
     if auto and n_policies:
         best_of = f" from the best of {proposals} base-policy samples" if proposals > 1 else ""
