@@ -92,6 +92,8 @@ def test_table_resumes_without_redoing_finished_cells(lt_model, avd_run, tmp_pat
     md, js = (root / "table.md").read_text(), (root / "table.json").read_text()
     assert f"| {PUSH} | 2 (" in md and ("1/1" in md or "0/1" in md)
     assert md.startswith("# Policy improvement: success over 1 seeds (6000), episodes of 4 steps\n")
+    assert "SWM planner: gradient, 1 proposal(s); langtable: iterations=1, lr=0.02, clip=1.0\n" in md
+    assert "ogbench:" not in md  # no OGBench row: its planner settings are not in the table
     markers = sorted(root.glob("cells/**/*.json"))
     mtimes = {p: p.stat().st_mtime_ns for p in markers}
 

@@ -580,8 +580,9 @@ def table_markdown(t: dict[str, Any]) -> str:
         lines.append("")
     p = t["swm_planner"]
     objective = f", objective {p['objective']}" if p["objective"] != "per subgoal spec" else ""
-    lines += [f"SWM planner: {p['name']}, {p['proposals']} proposal(s){objective}; " + "; ".join(
-        f"{w}: " + ", ".join(f"{k}={v}" for k, v in s.items()) for w, s in p["settings"].items()),
+    settings = "".join(f"; {w}: " + ", ".join(f"{k}={v}" for k, v in s.items())
+                       for w, s in p["settings"].items() if s)  # a planner without settings (select) shows none
+    lines += [f"SWM planner: {p['name']}, {p['proposals']} proposal(s){objective}{settings}",
         f"Cells: {', '.join(f'{n} {s}' for s, n in t['cells'].items())}; work time {t['work_s'] / 3600:.2f} h "
         f"({', '.join(f'{k} {v / 3600:.2f} h' for k, v in t['work_s_by_stage'].items())}; evaluation by column: "
         f"{', '.join(f'{k} {v / 3600:.2f} h' for k, v in t['work_s_by_column'].items())}).", ""]

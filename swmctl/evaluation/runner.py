@@ -210,8 +210,10 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
            "wall_s": round(time.perf_counter() - t0, 3)}
     task_info = info.get("task")
     if "subgoal_index" in info and isinstance(task_info, dict) and len(task_info.get("subgoals", [])) > 1:
-        # a multi-step task whose subgoals the env tracks (LangTable)
-        rec["true_subgoals_done"] = int(info["subgoal_index"])  # len(subgoals) on success
+        # a multi-step task whose subgoals the env tracks (LangTable; OGBench stacking)
+        # the subgoals the env saw done during the episode (len(subgoals) on success): LangTable's
+        # progress only grows, OGBench's "grasped" can be undone by a drop
+        rec["true_subgoals_done"] = max(int(info["subgoal_index"]), len(true_done_steps))
         rec["true_subgoal_at_switch"] = true_at_switch
         rec["true_subgoal_done_steps"] = true_done_steps
     if to_go.tracked:
