@@ -99,9 +99,25 @@ ogbench_lane() {
   swmctl train --eval-only --model og_swm --saqa og_saqa --json > og_swm_eval.json
   # the base policy of stack_blue_yellow: 300 expert demonstrations, with the cubes' positions as
   # an auxiliary target (docs/base-policy.md "The OGBench stacking rows")
-  swmctl collect --env ogbench --policy expert --task stack_blue_yellow --seeds 0-299 --out og_expert_stack_blue_yellow
-  swmctl train --kind policy --data og_expert_stack_blue_yellow --task stack_blue_yellow --out og_policy_stack_blue_yellow \
-      --config "$CFG/policy_ogbench.yaml"
+  # and of stack_blue_green, whose samples the world model's second stage also sees
+  for t in stack_blue_yellow stack_blue_green; do
+    swmctl collect --env ogbench --policy expert --task $t --seeds 0-299 --out og_expert_$t
+    swmctl train --kind policy --data og_expert_$t --task $t --out og_policy_$t --config "$CFG/policy_ogbench.yaml"
+  done
+  # second stage: branches of the two bases' own samples plus fresh expert / mix branch data, fine-tuned
+  # (docs/world-model.md "OGBench: branches of the stacking bases, fine-tuned"; held out: 25-29, 125-129)
+  swmctl collect --env ogbench --policy diffusion --policy-run og_policy_stack_blue_yellow --task stack_blue_yellow \
+      --seeds 0-29 --branches 8 --branch-every 10 --out og_br_pol_stack_blue_yellow
+  swmctl collect --env ogbench --policy diffusion --policy-run og_policy_stack_blue_green --task stack_blue_green \
+      --seeds 0-19,25-29 --branches 8 --branch-every 10 --out og_br_pol_stack_blue_green
+  swmctl collect --env ogbench --policy expert --task stack_blue_yellow --seeds 100-129 --branches 8 --branch-every 20 \
+      --out og_br_expert2
+  swmctl collect --env ogbench --policy mix --task stack_blue_yellow --seeds 100-129 --branches 8 --branch-every 20 \
+      --out og_br_mix2
+  [ -f og_saqa_pol/meta.json ] || swmctl make-saqa og_br_pol_stack_blue_yellow og_br_pol_stack_blue_green og_br_expert2 \
+      og_br_mix2 --out og_saqa_pol --test-seeds 25-29,125-129 --no-progress
+  swmctl train --saqa og_saqa_pol --out og_swm_ft --config "$CFG/swm_ogbench_finetune.yaml" --init-from og_swm
+  swmctl train --eval-only --model og_swm_ft --saqa og_saqa_pol --json > og_swm_ft_eval.json
 }
 
 langtable_lane > "$W/langtable.log" 2>&1 &
@@ -121,8 +137,10 @@ for t in reach_purple_cube separate_green_moon; do
   swmctl eval --task $t --ood --model lt_swm_ft4 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
       --no-report --no-progress --out eval_lt_ood_$t
 done
-swmctl eval --task reach_red --model og_swm --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+swmctl eval --task reach_red --model og_swm_ft --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_og_reach_red
+swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --model og_swm_ft --planner select \
+    --proposals 8 --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy_swm
 swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy
 swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --model lt_swm_ft4 \
@@ -136,9 +154,9 @@ $SHIP lt_swm_ft4/best swm_langtable --eval-only lt_swm_ft4_eval.json --eval-only
     --eval eval_lt_ood_reach_purple_cube --eval eval_lt_ood_separate_green_moon --eval eval_lt_policy_swm \
     --note "data: scripts/build_default_models.sh (LangTable lane), seeds 0-99, plus branches of five base policies' samples (seeds 0-59 / 0-39, then with push_away seeds 0-39 / 40-59); held out: seeds 25-29,35-39,50-59,90-99" \
     --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread, then scripts/defaults/swm_langtable_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_langtable_finetune2.yaml, 3,000 steps, then scripts/defaults/swm_langtable_finetune3.yaml (graded ranking loss), 3,000 steps, then scripts/defaults/swm_langtable_finetune4.yaml (graded loss at weight 2), 3,000 steps"
-$SHIP og_swm/best swm_ogbench --eval-only og_swm_eval.json --eval eval_og_reach_red \
-    --note "data: 100 expert stack_blue_yellow + 100 mix episodes with branches, seeds 0-99; held out: 90-99" \
-    --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread"
+$SHIP og_swm_ft/best swm_ogbench --eval-only og_swm_ft_eval.json --eval eval_og_reach_red --eval eval_og_policy_swm \
+    --note "data: 100 expert stack_blue_yellow + 100 mix episodes with branches, seeds 0-99 (held out 90-99); then branches of the stack_blue_yellow / stack_blue_green bases' samples (seeds 0-29 / 0-19,25-29) and 30 + 30 expert / mix episodes with branches (seeds 100-129); held out: 25-29, 125-129" \
+    --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread, then scripts/defaults/swm_ogbench_finetune.yaml (--init-from), 30 minutes"
 $SHIP lt_policy_push_red_moon_to_blue_cube/best policy_push_red_moon_to_blue_cube --eval eval_lt_policy \
     --note "data: 1,800 expert demonstrations (seeds 0-1799); training: scripts/defaults/policy_langtable.yaml, 45 minutes"
 $SHIP og_policy_stack_blue_yellow/best policy_stack_blue_yellow --eval eval_og_policy \
