@@ -273,10 +273,11 @@ def eval_cmd(
                                                 "shipped base policy, if one is shipped."),
     planner: str = typer.Option("auto", help="auto | mppi | gradient | select (the best of --proposals base-policy "
                                 "samples, unrefined) | avd (MPPI on AVD-predicted frames, --avd) | "
-                                "idql (--policy IDQL_RUN acts alone) | none (the base policy alone). auto: "
-                                "gradient ascent from the best of --proposals (8) base-policy samples when a "
-                                "base policy proposes (one, or one per subgoal; the better of the planners measured, "
-                                "docs/base-policy.md; the paper's setting: --planner gradient --proposals 1), else MPPI."),
+                                "idql (--policy IDQL_RUN acts alone) | none (the base policy alone). auto, when a "
+                                "base policy proposes (one, or one per subgoal): LangTable, gradient ascent from the "
+                                "best of 8 samples; OGBench, the best of 16 unrefined (select); the planners "
+                                "measured best, docs/base-policy.md; the paper's setting: --planner gradient "
+                                "--proposals 1. Without a base policy: MPPI."),
     avd: Optional[Path] = typer.Option(None, help="--planner avd: the video-diffusion run ('swmctl train --kind avd')."),
     seeds: str = typer.Option("6000-6049", help="Evaluation seeds, e.g. 6000-6049."),
     ood: bool = typer.Option(False, "--ood", help="Out-of-distribution variant (LangTable: the OOD block set; "
@@ -290,7 +291,8 @@ def eval_cmd(
     horizon: int = typer.Option(16, help="Actions planned."),
     subchunk: int = typer.Option(8, help="Value prefix length."),
     proposals: Optional[int] = typer.Option(None, help="Base-policy samples per plan (MPPI candidates / gradient "
-                                            "starts). Default: 8 for gradient with base policies, else 1."),
+                                            "starts / select's choices). Default with base policies: 8 for "
+                                            "gradient and select, 16 for OGBench's default select; else 1."),
     objective: Optional[str] = typer.Option(None, help="Planning value for every subgoal: logprob (sum of weight x log "
                                             "p(desired): it still ranks candidates when none makes an answer likely "
                                             "yet) | prob (the paper's sum of weight x p). Default: prob for "

@@ -331,8 +331,8 @@ def test_done_threshold_overrides_every_subgoal_and_is_checked(tiny_model, tmp_p
 
 
 @pytest.mark.skipif(not __import__("importlib").util.find_spec("ogbench"), reason="ogbench is not installed")
-def test_ogbench_default_planner_with_a_base_policy_is_the_best_of_8_unrefined(tmp_path):
-    """OGBench's --planner auto over a base policy: select from 8 samples (gradient ascent there
+def test_ogbench_default_planner_with_a_base_policy_is_the_best_of_16_unrefined(tmp_path):
+    """OGBench's --planner auto over a base policy: select from 16 samples (gradient ascent there
     trades the base's successes for chunks the model overrates, docs/base-policy.md)."""
     from swmctl.pretrained import default_world_model, policy_path
 
@@ -343,8 +343,8 @@ def test_ogbench_default_planner_with_a_base_policy_is_the_best_of_8_unrefined(t
                        env={**__import__("os").environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"})
     assert r.returncode == 0, r.stderr
     saved = json.loads((tmp_path / "ev" / "eval_config.json").read_text())
-    assert (saved["planner"], saved["proposals"]) == ("select", 8)
-    assert "planner: select from the best of 8 base-policy samples (the default" in r.stderr
+    assert (saved["planner"], saved["proposals"]) == ("select", 16)
+    assert "planner: select from the best of 16 base-policy samples (the default" in r.stderr
     rec = json.loads(next((tmp_path / "ev" / "episodes").glob("*.json")).read_text())
     # 8 steps = 2 plans; stacking's subgoal progress is recorded, as for LangTable's multi-step tasks
     assert rec["plans"] == 2 and len(rec["true_subgoal_at_switch"]) == len(rec["subgoal_switch_steps"])

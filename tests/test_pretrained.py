@@ -151,7 +151,7 @@ def test_default_objective_is_the_papers_for_gradient_over_base_policies_unless_
 
 
 def test_default_planning_is_best_of_8_gradient_with_base_policies_else_mppi():
-    """LangTable's default; OGBench picks the best of 8 unrefined (AUTO_WITH_POLICY)."""
+    """LangTable's default; OGBench picks the best of 16 unrefined (AUTO_WITH_POLICY)."""
     from swmctl.planning.commands import default_planning
 
     assert default_planning("auto", None, 1) == ("gradient", 8)
@@ -161,7 +161,9 @@ def test_default_planning_is_best_of_8_gradient_with_base_policies_else_mppi():
     assert default_planning("gradient", 1, 1) == ("gradient", 1)  # the paper's setting, one flag away
     assert default_planning("mppi", None, 1) == ("mppi", 1)
     assert default_planning(None, None, 1) == (None, 1)  # the base policy alone
-    assert default_planning("auto", None, 1, "ogbench") == ("select", 8)
+    assert default_planning("auto", None, 1, "ogbench") == ("select", 16)
     assert default_planning("auto", None, 0, "ogbench") == ("mppi", 1)
     assert default_planning("gradient", None, 1, "ogbench") == ("gradient", 8)  # a named planner stays
+    assert default_planning("select", None, 1, "ogbench") == ("select", 16)
+    assert default_planning("select", None, 1) == ("select", 8)  # not LangTable's own planner: 8
     assert default_planning("select", 4, 1, "ogbench") == ("select", 4)

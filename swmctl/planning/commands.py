@@ -119,12 +119,13 @@ AUTO_PLANNER = "auto"
 # the model shipped after it (the graded ranking loss) to 57.2%.
 # The paper's setting is the same with 1 proposal.
 DEFAULT_POLICY_PROPOSALS = 8
-# The planner of ``--planner auto`` with a base policy, per world. OGBench: gradient ascent finds
-# stacking chunks the world model overrates (20 iterations at the paper's lr 0.2: 0/50 on two rows
-# where the bases alone succeed 7 and 3 times; 0/20 on held-out seeds with the fine-tuned model),
-# while picking the best of the base's own samples keeps the plan among chunks the base would
-# execute (held-out seeds 7000-7019: 4/20 against gradient's 0/20; docs/base-policy.md).
-AUTO_WITH_POLICY = {"langtable": "gradient", "ogbench": "select"}
+# The planner of ``--planner auto`` with a base policy, and its sample count, per world. OGBench:
+# gradient ascent finds stacking chunks the world model overrates (20 iterations at the paper's lr
+# 0.2: 0/50 on two rows where the bases alone succeed 7 and 3 times; 0/20 on held-out seeds with
+# the fine-tuned model), while picking the best of the base's own samples keeps the plan among
+# chunks the base would execute. Held-out seeds 7000-7049 (stack_blue_yellow, docs/base-policy.md):
+# the base alone 8/50, the best of 8 12/50, the best of 16 18/50.
+AUTO_WITH_POLICY = {"langtable": ("gradient", DEFAULT_POLICY_PROPOSALS), "ogbench": ("select", 16)}
 
 
 # With one base policy proposing and gradient ascent refining, the paper's objective (sum of W p)
@@ -149,12 +150,17 @@ def default_planning(planner: str | None, proposals: int | None, n_policies: int
                      world: str = "langtable") -> tuple[str | None, int]:
     """What ``--planner auto`` and an omitted ``--proposals`` mean: with a base policy proposing
     (one, or one per subgoal of a multi-step task, switched with the subgoal), the world's
-    ``AUTO_WITH_POLICY`` planner over 8 of its samples (LangTable: gradient ascent from the best
-    of them; OGBench: the best of them, unrefined); without one, MPPI and one proposal."""
+    ``AUTO_WITH_POLICY`` planner over its samples (LangTable: gradient ascent from the best of 8;
+    OGBench: the best of 16, unrefined); without one, MPPI and one proposal. A planner named
+    without --proposals gets the world's count when it is the world's own, else 8."""
+    auto_planner, auto_proposals = AUTO_WITH_POLICY.get(world, AUTO_WITH_POLICY["langtable"])
     if planner == AUTO_PLANNER:
-        planner = AUTO_WITH_POLICY.get(world, "gradient") if n_policies >= 1 else "mppi"
+        planner = auto_planner if n_policies >= 1 else "mppi"
     if proposals is None:
-        proposals = DEFAULT_POLICY_PROPOSALS if planner in ("gradient", "select") and n_policies >= 1 else 1
+        if planner in ("gradient", "select") and n_policies >= 1:
+            proposals = auto_proposals if planner == auto_planner else DEFAULT_POLICY_PROPOSALS
+        else:
+            proposals = 1
     return planner, proposals
 
 
@@ -195,7 +201,7 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
         raise SwmctlError("--proposals applies with --policy RUN_DIR (base-policy samples) only")
     if planner == "select" and (first is None or proposals < 2):
         raise SwmctlError("--planner select picks the best of a base policy's samples: give --policy RUN_DIR "
-                          "and --proposals N >= 2 (default 8)")
+                          "and --proposals N >= 2 (default 16 in OGBench, 8 in LangTable)")
     ckpt = resolve_checkpoint(model) if model is not None else None
     from swmctl.policies.proposer import resolve_policy_checkpoint
 
