@@ -140,7 +140,7 @@ done
 swmctl eval --task reach_red --model og_swm_ft --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_og_reach_red
 swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --model og_swm_ft --planner select \
-    --proposals 8 --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy_swm
+    --proposals 16 --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy_swm
 swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy
 swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --model lt_swm_ft4 \
