@@ -121,7 +121,8 @@ class OGBenchCubeWorld:
             if not (np.isfinite(noise) and noise >= 0):
                 raise SwmctlError(f"--noise-scale must be a finite number >= 0, got {cfg.noise_scale}")
         elif noise is not None or rand is not None:
-            raise SwmctlError(f"--noise-scale/--random-prob apply to policies noisy, mix and diffusion, not {cfg.policy!r}")
+            raise SwmctlError(f"--noise-scale applies to policies noisy, mix and diffusion, --random-prob to noisy "
+                              f"and mix; not to {cfg.policy!r}")
         steps = MAX_STEPS if cfg.max_steps is None else int(cfg.max_steps)
         if steps < 1:
             raise SwmctlError(f"--max-steps must be >= 1, got {steps}")
