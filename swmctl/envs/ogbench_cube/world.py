@@ -147,23 +147,22 @@ class OGBenchCubeWorld:
         timings = EpisodeTimings()
         policy_name = sub_policy(cfg.policy, seed)
         mode = cfg.extra["render"]
-        env = _inline_env(cfg.ood) if mode == "inline" else _sim_env()
-        render_s = [0.0]
-        if mode == "inline":
-            _time_renders(env, render_s)
-
-        if proposer is not None:
+        if proposer is not None:  # the frames the policy read are the episode's frames
             sim = simulate_policy(cfg, seed, proposer)
-            render_s[0] = sim.render_seconds
-            mode = "inline"  # the frames the policy read are the episode's frames
+            render_s = sim.render_seconds
         else:
+            env = _inline_env(cfg.ood) if mode == "inline" else _sim_env()
+            acc = [0.0]
+            if mode == "inline":
+                _time_renders(env, acc)
             sim = simulate(cfg, seed, env, record_frames=(mode == "inline"))
-        timings.physics = sim.seconds - render_s[0]
+            render_s = acc[0]
+        timings.physics = sim.seconds - render_s
         states, success = sim.states, sim.success
 
-        if mode == "inline":
+        if sim.frames:  # rendered while simulating (inline mode, or a base-policy trunk)
             rgb = np.stack(sim.frames).astype(np.uint8)
-            timings.render = render_s[0]
+            timings.render = render_s
         else:
             t1 = time.perf_counter()
             rgb = get_renderer(cfg.ood, fast=(mode == "replay"), size=IMAGE_SIZE).render_many(states["qpos"], states["qvel"])
@@ -178,7 +177,7 @@ class OGBenchCubeWorld:
         if policy_name == "noisy":
             attrs["noise_xi"] = float(getattr(sim.policy, "xi", 0.0))
         if proposer is not None:
-            attrs.update(render=cfg.extra["render"], policy_run=str(cfg.policy_run), noise_scale=float(cfg.noise_scale))
+            attrs.update(policy_run=str(cfg.policy_run), noise_scale=float(cfg.noise_scale))
         ep = Episode(seed=int(seed), rgb=rgb, actions=sim.actions, states=states, attrs=attrs, branches=sim.branches)
         timings.branch, timings.branch_states = sim.branch_seconds, sim.branch_states
         timings.total = time.perf_counter() - t_start
