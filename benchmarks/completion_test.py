@@ -149,7 +149,7 @@ def trace_episode(model: Any, task: str, seed: int, every: int, max_steps: int |
             if step % every == 0 or done:
                 with torch.no_grad():
                     features = model.encode_image(frame)
-                for tr in traces:  # the agent's own completion test (PlanningAgent._advance_subgoals)
+                for tr in traces:  # the agent's own completion test (PlanningAgent._update_subgoal)
                     g = spec.subgoals[tr.subgoal]
                     tr.steps.append(step)
                     tr.scores.append(g.done_score(zero_horizon_p_yes(model, g.questions, features)))

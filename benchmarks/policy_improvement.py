@@ -62,6 +62,9 @@ def parser() -> argparse.ArgumentParser:
     add("--done-threshold", type=float, default=None,
         help="the multi-step rows' completion threshold (default: each spec's, the paper's 0.9; "
              "benchmarks/completion_test.py measures it)")
+    add("--undo-threshold", type=float, default=None,
+        help="the rows that switch subgoals (multi-step, stacking): go back to a passed subgoal when the "
+             "model's zero-horizon answers fall below this (default: each spec's)")
     add("--idql-set", action="append", default=[], help="IDQL setting (samples=N)")
     add("--avd-set", action="append", default=[], help="AVD planner setting key=value")
     add("--avd-proposals", type=int, default=16, help="base-policy samples per AVD plan")
@@ -108,7 +111,7 @@ def config_from_args(args: argparse.Namespace) -> TableConfig:
         collect_max_steps=args.collect_max_steps, eval_max_steps=args.eval_max_steps, policy_train=train["policy"],
         idql_train=train["idql"], avd_train=train["avd"], planner=args.planner,
         planner_overrides=parse_settings(args.set), proposals=args.proposals, objective=args.objective,
-        done_threshold=args.done_threshold,
+        done_threshold=args.done_threshold, undo_threshold=args.undo_threshold,
         idql_settings=parse_settings(args.idql_set), avd_settings=parse_settings(args.avd_set),
         avd_proposals=args.avd_proposals,
         avd_runs={w: p for w, p in (("langtable", args.avd_langtable), ("ogbench", args.avd_ogbench)) if p},

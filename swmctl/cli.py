@@ -302,6 +302,10 @@ def eval_cmd(
     done_threshold: Optional[float] = typer.Option(None, help="Completion test for every subgoal: the zero-horizon "
                                                    "p(desired) that judges it done, in (0, 1). Default: each "
                                                    "subgoal's spec (the paper's 0.9)."),
+    undo_threshold: Optional[float] = typer.Option(None, help="Go back to a subgoal already passed when its "
+                                                   "zero-horizon p(desired) falls below this (a dropped cube), "
+                                                   "in (0, the completion threshold). Default: each subgoal's "
+                                                   "spec (OGBench stacking: see templates/tasks/ogbench/stack.yaml)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     json_out: bool = typer.Option(False, "--json", help="Print the aggregate as JSON."),
     report: bool = typer.Option(True, "--report/--no-report", help="Write report.html into the output folder."),
@@ -314,7 +318,7 @@ def eval_cmd(
 
     run_eval(task, model, policy, planner, seeds, ood, out, workers, videos, settings, execute, horizon,
              subchunk, proposals, max_steps, progress, json_out, report=report, avd=avd, objective=objective,
-             done_threshold=done_threshold)
+             done_threshold=done_threshold, undo_threshold=undo_threshold)
 
 
 @app.command("report")

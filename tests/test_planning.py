@@ -246,6 +246,43 @@ def test_agent_executes_a_few_actions_and_advances_subgoals_on_zero_horizon_answ
     assert agent.subgoal_index == 0 and agent.stats.plans == 0
 
 
+def test_agent_goes_back_to_a_passed_subgoal_that_comes_undone_only_with_an_undo_threshold():
+    """A dropped cube: the first subgoal's answer flips back to no after the switch. With an undo
+    threshold the agent returns to it (and moves on again when it holds); without one it stays."""
+    for undo, expected in ((0.1, [1, 0, 1]), (None, [1, 1, 1])):
+        model = StubModel()
+        first = Subgoal("first", (Term(DONE, True, 1.0, done=True),), undo_threshold=undo)
+        agent = PlanningAgent(model, TaskSpec("two_steps", "langtable", (first, GO_RIGHT)),
+                              get_planner("mppi", iterations=1), horizon=16, subchunk=8, execute=4)
+        seen = []
+        for done_now in (True, False, True):
+            model.done_now = done_now
+            agent.act(IMAGE)
+            seen.append(agent.subgoal_index)
+        assert seen == expected
+        if undo is None:
+            assert agent.stats.subgoal_reverts == [] and agent.stats.switched_from == [0]
+        else:
+            assert agent.stats.subgoal_reverts == [4] and agent.stats.subgoal_switches == [0, 8]
+            assert agent.stats.switched_from == [0, 0]
+
+
+def test_undo_threshold_lies_below_the_completion_threshold():
+    goal = Subgoal("first", (Term(DONE, True, 1.0, done=True),))
+    spec = TaskSpec("two_steps", "langtable", (goal, GO_RIGHT))
+    undone = spec.with_undo_threshold(0.2)
+    assert [g.undo_threshold for g in undone.subgoals] == [0.2, None]  # the final subgoal has no after
+    assert spec.with_undo_threshold(None) is spec and "undone when p < 0.2" in undone.describe()
+    assert undone.subgoals[0].is_undone(np.array([0.1])) and not undone.subgoals[0].is_undone(np.array([0.3]))
+    assert not goal.is_undone(np.array([0.0]))  # no threshold: never undone
+    with pytest.raises(SwmctlError, match="below the completion threshold 0.9"):
+        spec.with_undo_threshold(0.9)
+    with pytest.raises(SwmctlError, match="undo_threshold"):
+        undone.with_done_threshold(0.15)  # lowering the completion test under the undo threshold
+    with pytest.raises(SwmctlError, match=r"in \(0, 1\)"):
+        spec.with_undo_threshold(-0.1)
+
+
 class FixedProposer:
     def __init__(self):
         self.seen = 0

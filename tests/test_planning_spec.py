@@ -77,6 +77,9 @@ def _copy_specs(tmp_path: Path) -> Path:
     (lambda s: s.replace("subgoals:", "subgoals: [\n"), "malformed YAML"),
     (lambda s: s.replace("slots: [a, b]", "slots: [a, b]\ncolour: red"), "unknown key"),
     (lambda s: s.replace("done_threshold: 0.9", "done_threshold: 0.9\n    objective: max"), "objective must be one of"),
+    (lambda s: s.replace("done_threshold: 0.9", "done_threshold: 0.9\n    undo_threshold: 0.95"),
+     "undo_threshold must be below the completion threshold 0.9"),
+    (lambda s: s.replace("done_threshold: 0.9", "done_threshold: 0.9\n    undo_threshold: lots"), "undo_threshold must be in"),
 ])
 def test_bad_spec_files_are_one_line_errors(tmp_path, edit, message):
     root = _copy_specs(tmp_path)
@@ -119,3 +122,13 @@ def test_subgoal_objective_comes_from_the_spec_unless_the_command_line_says():
     reach = load_task_spec("langtable", "reach_blue_cube").subgoals[0]
     assert objective_for(reach, None) == "logprob"
 
+
+
+def test_a_spec_file_may_send_the_agent_back_to_a_subgoal(tmp_path):
+    root = _copy_specs(tmp_path)
+    path = root / "ogbench" / "stack.yaml"
+    text = path.read_text()
+    path.write_text(text.replace("done_threshold: 0.9", "done_threshold: 0.9\n    undo_threshold: 0.2", 1))
+    spec = load_task_spec("ogbench", "stack_blue_yellow", directory=root)
+    assert [g.undo_threshold for g in spec.subgoals] == [0.2, None]
+    assert spec.with_undo_threshold(0.3).subgoals[0].undo_threshold == 0.3  # the command line wins

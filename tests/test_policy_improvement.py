@@ -144,6 +144,24 @@ def test_objective_reaches_the_swm_cells_only(lt_model, avd_run, tmp_path, capsy
     assert e.value.code == 2 and "--objective" in capsys.readouterr().err
 
 
+def test_undo_threshold_reaches_the_cells_that_switch_subgoals(lt_model, avd_run, tmp_path, capsys):
+    """--undo-threshold sets the agent's going back on the multi-step rows (base and SWM) and the
+    stacking rows' SWM cells (their base acts without a world model); push cells keep theirs."""
+    cfg = dict(rows=(PUSH, "MS1", "stack_blue_yellow"), columns=("base", "swm"),
+               models={"langtable": str(lt_model), "ogbench": str(lt_model)})
+    plans = {t: im.Plan(tiny_config(tmp_path / "t", lt_model, avd_run, undo_threshold=t, **cfg)) for t in (None, 0.1)}
+    for cell in ("eval/MS1/swm", "eval/MS1/base", "eval/stack_blue_yellow/swm"):
+        assert plans[None].cells[cell].out != plans[0.1].cells[cell].out
+        assert plans[0.1].cells[cell].key["eval"]["undo_threshold"] == 0.1
+    for cell in (f"eval/{PUSH}/swm", f"eval/{PUSH}/base", "eval/stack_blue_yellow/base"):
+        assert plans[None].cells[cell].out == plans[0.1].cells[cell].out
+    args = ["--root", str(tmp_path / "t"), "--undo-threshold", "0.1"]
+    assert load_script().config_from_args(load_script().parser().parse_args(args)).undo_threshold == 0.1
+    assert load_script().main(["--root", str(tmp_path / "t"), "--undo-threshold", "0.95", "--done-threshold",
+                               "0.5", "--dry-run"]) == 2
+    assert "--undo-threshold" in capsys.readouterr().err
+
+
 def test_done_threshold_reaches_the_multistep_cells_only(lt_model, avd_run, tmp_path, capsys):
     """--done-threshold sets the multi-step rows' completion test (base and SWM cells, their own
     folders); the push rows never test completion and keep their cells; a bad value is one line."""
@@ -356,6 +374,33 @@ def test_subgoal_summary_counts_premature_missed_and_the_delay_of_switches_on_ti
     assert agg["missed_switches"] == 2 and agg["median_switch_delay_steps"] == 9.0
     old = [{k: v for k, v in r.items() if k != "true_subgoal_done_steps"} for r in records]
     assert "missed_switches" not in subgoal_summary(old)  # records from before the field still summarise
+
+
+def test_subgoal_summary_follows_the_subgoal_each_switch_left_when_the_agent_goes_back():
+    from swmctl.evaluation.runner import subgoal_summary
+
+    # switched at 12 (premature), judged the first push undone at 20, switched again at 36 (on time)
+    went_back = {"success": False, "true_subgoals_done": 1, "true_subgoal_done_steps": [30],
+                 "subgoal_switch_steps": [12, 36], "true_subgoal_at_switch": [0, 1],
+                 "subgoal_switched_from": [0, 0], "subgoal_revert_steps": [20]}
+    agg = subgoal_summary([went_back])
+    assert (agg["subgoal_switches"], agg["premature_switches"], agg["subgoal_reverts"]) == (2, 1, 1)
+    assert agg["missed_switches"] == 0 and agg["median_switch_delay_steps"] == 6.0
+    assert "subgoal_reverts" not in subgoal_summary([{**went_back, "subgoal_revert_steps": []}])
+
+
+def test_undo_threshold_is_checked_and_kept_out_of_old_identities(tmp_path):
+    from swmctl.errors import SwmctlError
+
+    base = dict(world="ogbench", task="stack_blue_yellow", seeds=(6000,), model="m", planner="mppi")
+    assert "undo_threshold" not in EvalConfig(**base).identity()  # old evaluations still resume
+    assert EvalConfig(**base, undo_threshold=0.1).identity()["undo_threshold"] == 0.1
+    assert EvalConfig(**base, undo_threshold=0.1).task_spec().subgoals[0].undo_threshold == 0.1
+    for bad, message in ((0.95, "below the completion threshold"), (1.5, "in \\(0, 1\\)")):
+        with pytest.raises(SwmctlError, match=message):
+            EvalConfig(**base, undo_threshold=bad).check()
+    with pytest.raises(SwmctlError, match="below the completion threshold 0.5"):
+        EvalConfig(**base, done_threshold=0.5, undo_threshold=0.6).check()
 
 
 def test_subgoal_policies_are_checked():

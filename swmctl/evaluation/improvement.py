@@ -83,6 +83,11 @@ class Row:
         return bool(self.subtasks)
 
     @property
+    def switches_subgoals(self) -> bool:
+        """The agent judges subgoals on this row: a multi-step row, or OGBench stacking (grasp, then place)."""
+        return self.multistep or self.task.startswith("stack_")
+
+    @property
     def policy_tasks(self) -> tuple[str, ...]:
         """The tasks whose base policies propose (one per subgoal for a multi-step row)."""
         return self.subtasks or (self.task,)
@@ -149,6 +154,9 @@ class TableConfig:
     # the multi-step rows' completion threshold, base and SWM columns (None: each spec's, the paper's 0.9);
     # single-subgoal rows never test completion, so their cells keep their identity
     done_threshold: float | None = None
+    # the rows that switch subgoals (multi-step, stacking): go back to a passed subgoal whose done
+    # score falls below this (None: each spec's)
+    undo_threshold: float | None = None
     idql_settings: dict[str, Any] = field(default_factory=dict)
     avd_settings: dict[str, Any] = field(default_factory=dict)
     avd_proposals: int = 16
@@ -165,11 +173,13 @@ class TableConfig:
                 raise SwmctlError(f"{name}: unknown {', '.join(bad)}; choose from {', '.join(known)}")
         if self.planner not in ("gradient", "mppi", "select"):
             raise SwmctlError(f"--planner must be gradient, mppi or select, got {self.planner!r}")
-        from swmctl.planning.spec import check_done_threshold, check_objective
+        from swmctl.planning.spec import check_done_threshold, check_objective, check_undo_threshold
 
         check_objective(self.objective)
         if self.done_threshold is not None:
             check_done_threshold(self.done_threshold, "--done-threshold")
+        if self.undo_threshold is not None:
+            check_undo_threshold(self.undo_threshold, self.done_threshold or 1.0, "--undo-threshold")
         for name in ("proposals", "avd_proposals", "workers"):
             if getattr(self, name) < 1:
                 raise SwmctlError(f"--{name.replace('_', '-')} must be >= 1")
@@ -335,6 +345,8 @@ class Plan:
                       model=model if needs_model else None, max_steps=self.cfg.eval_max_steps)
         if row.multistep:
             common["done_threshold"] = self.cfg.done_threshold
+        if row.multistep or (row.switches_subgoals and column != "base"):
+            common["undo_threshold"] = self.cfg.undo_threshold  # the base alone judges subgoals on multi-step rows only
         given = [p for p in (common["model"], kw["planner_settings"].get("avd")) if p and p in self.given]
         after = {"after": {d: self.cells[d].key for d in deps}, "files": {p: _modified(p) for p in given}}
         out = self.root / "eval" / row.id / f"{column}_{_digest([EvalConfig(**common, **kw).identity(), after])}"
@@ -348,7 +360,7 @@ class Plan:
             agg = info["aggregated"]
             return {k: agg[k] for k in ("episodes", "successes", "pc_success", "ci95", "plan_s_per_chunk",
                                         "decide_s_per_chunk", "eval_ep_s",
-                                        "first_subgoal_done", "subgoal_switches", "premature_switches", "missed_switches",
+                                        "first_subgoal_done", "subgoal_switches", "premature_switches", "missed_switches", "subgoal_reverts",
                                         "median_switch_delay_steps", "failures_to_go")
                     if k in agg}
 
@@ -536,6 +548,8 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
         "columns": list(cfg.columns), "models": {w: plan.models.get(w) for w in worlds},
         "swm_planner": {"name": cfg.planner, "proposals": cfg.proposals, "objective": cfg.objective or "per subgoal spec",
                         "overrides": cfg.planner_overrides,
+                        # None: each spec's (the paper's completion test at 0.9, no going back)
+                        "done_threshold": cfg.done_threshold, "undo_threshold": cfg.undo_threshold,
                         "settings": {w: vars(get_planner(cfg.planner, **planner_settings_for(cfg, w)))
                                      for w in worlds}},
         "idql": {"settings": cfg.idql_settings, "train": cfg.idql_train},
@@ -582,7 +596,10 @@ def table_markdown(t: dict[str, Any]) -> str:
     objective = f", objective {p['objective']}" if p["objective"] != "per subgoal spec" else ""
     settings = "".join(f"; {w}: " + ", ".join(f"{k}={v}" for k, v in s.items())
                        for w, s in p["settings"].items() if s)  # a planner without settings (select) shows none
-    lines += [f"SWM planner: {p['name']}, {p['proposals']} proposal(s){objective}{settings}",
+    tests = "".join(f", {what} {p[key]}" for key, what in (("done_threshold", "subgoal done above"),
+                                                           ("undo_threshold", "undone below"))
+                    if p.get(key) is not None)
+    lines += [f"SWM planner: {p['name']}, {p['proposals']} proposal(s){objective}{tests}{settings}",
         f"Cells: {', '.join(f'{n} {s}' for s, n in t['cells'].items())}; work time {t['work_s'] / 3600:.2f} h "
         f"({', '.join(f'{k} {v / 3600:.2f} h' for k, v in t['work_s_by_stage'].items())}; evaluation by column: "
         f"{', '.join(f'{k} {v / 3600:.2f} h' for k, v in t['work_s_by_column'].items())}).", ""]

@@ -63,6 +63,9 @@ class EvalConfig:
     objective: str | None = None
     # the completion test's threshold for every subgoal (None: each subgoal's spec, the paper's 0.9)
     done_threshold: float | None = None
+    # once past a subgoal, go back to it when its done score falls below this (None: each spec's,
+    # which is none for most: the agent never goes back)
+    undo_threshold: float | None = None
 
     def identity(self) -> dict[str, Any]:
         """Everything but the seeds: a resumed run must match it."""
@@ -74,8 +77,9 @@ class EvalConfig:
             d["subgoal_policies"] = list(d["subgoal_policies"])
         if d["objective"] == "prob":
             d.pop("objective")  # evaluations written before the field existed planned with "prob"
-        if d["done_threshold"] is None:
-            d.pop("done_threshold")  # as evaluations written before the field existed
+        for key in ("done_threshold", "undo_threshold"):
+            if d[key] is None:
+                d.pop(key)  # as evaluations written before the field existed
         return d
 
     def check(self) -> None:
@@ -91,8 +95,28 @@ class EvalConfig:
         check_objective(self.objective)
         if self.done_threshold is not None:
             check_done_threshold(self.done_threshold, "--done-threshold")
+        if self.undo_threshold is not None:
+            check_done_threshold(self.undo_threshold, "--undo-threshold")
+            if not self._draws_at_reset():
+                self.task_spec()  # it must lie below every completion threshold it applies to
         if self.subgoal_policies:
             self._check_subgoal_policies()
+
+    def task_spec(self, info: dict[str, Any] | None = None) -> Any:
+        """The task spec an episode plans with: the task's, with this config's thresholds."""
+        from swmctl.planning.spec import load_task_spec
+
+        spec = load_task_spec(self.world, self.task, info).with_done_threshold(self.done_threshold)
+        return spec.with_undo_threshold(self.undo_threshold)
+
+    def _draws_at_reset(self) -> bool:
+        """A LangTable separate task without named avoid blocks: its spec needs the reset's info
+        (one subgoal, which the undo threshold never touches)."""
+        if self.world != "langtable":
+            return False
+        from swmctl.envs.langtable.tasks import parse_task
+
+        return parse_task(self.task).random_avoid
 
     def _check_subgoal_policies(self) -> None:
         from swmctl.planning.spec import load_task_spec
@@ -163,8 +187,6 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
     ``frames_on_demand``: render only the frames the agent will read (the last
     ``agent.frames_needed`` of each chunk), where the env can skip its camera
     (``render_frames``) and no video is recorded. The episode is the same either way."""
-    from swmctl.planning.spec import load_task_spec
-
     t0 = time.perf_counter()
     camera = env.unwrapped if hasattr(env.unwrapped, "render_frames") else None
     need = getattr(agent, "frames_needed", None)
@@ -172,7 +194,7 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
     if camera is not None:
         camera.render_frames = True
     frame, info = env.reset(seed=int(seed))
-    agent.reset(load_task_spec(cfg.world, cfg.task, info).with_done_threshold(cfg.done_threshold), seed=int(seed))
+    agent.reset(cfg.task_spec(info), seed=int(seed))
     agent.observe(frame, info)
     frames = [frame] if video is not None else None
     success, steps, done = success_of(info), 0, success_of(info)
@@ -207,6 +229,7 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
            "model_calls": st.model_calls,
            "mean_value_gain": float(np.mean(st.value_gain)) if st.value_gain else None,
            "subgoal_reached": agent.subgoal_index, "subgoal_switch_steps": st.subgoal_switches,
+           "subgoal_switched_from": st.switched_from, "subgoal_revert_steps": st.subgoal_reverts,
            "wall_s": round(time.perf_counter() - t0, 3)}
     task_info = info.get("task")
     if "subgoal_index" in info and isinstance(task_info, dict) and len(task_info.get("subgoals", [])) > 1:
@@ -315,26 +338,38 @@ def _load_done(folder: Path) -> dict[int, dict[str, Any]]:
 
 def subgoal_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
     """For tasks of several subgoals: episodes that truly did the first one, the agent's subgoal
-    switches, how many of them came before the env's own progress said the subgoal was done
-    (premature), how many subgoals the env saw done but the agent never left (missed), and the
-    median steps from the env's completion to the agent's switch for the switches on time."""
+    switches, how many of them came before the env's own progress said the subgoal they left was
+    done (premature), how many subgoals the env saw done but the agent never left (missed), the
+    median steps from the env's completion to the agent's first switch on time, and (where the
+    agent may go back, ``--undo-threshold``) its reverts."""
     rec = [r for r in records if "true_subgoal_at_switch" in r]
     if not rec:
         return {}
-    switches = [(i, t) for r in rec for i, t in enumerate(r["true_subgoal_at_switch"])]
+
+    def left(r: dict[str, Any]) -> list[int]:
+        # the subgoal each switch left; records written before reverts existed switched in order
+        return r.get("subgoal_switched_from") or list(range(len(r["true_subgoal_at_switch"])))
+
+    switches = [(i, t) for r in rec for i, t in zip(left(r), r["true_subgoal_at_switch"])]
     out: dict[str, Any] = {"first_subgoal_done": sum(r["true_subgoals_done"] >= 1 for r in rec),
                            "subgoal_switches": len(switches), "premature_switches": sum(t <= i for i, t in switches)}
+    if any(r.get("subgoal_revert_steps") for r in rec):
+        out["subgoal_reverts"] = sum(len(r["subgoal_revert_steps"]) for r in rec)
     timed = [r for r in rec if "true_subgoal_done_steps" in r]  # records written before the field lack it
     if timed:
         delays, missed = [], 0
         for r in timed:
             done_at, switched_at, true_at = r["true_subgoal_done_steps"], r["subgoal_switch_steps"], r["true_subgoal_at_switch"]
+            gone = left(r)
             # a non-final subgoal the env saw done that the agent never left (on success the last
             # done subgoal is the final one: nothing to switch to)
             switchable = len(done_at) - int(bool(r["success"]))
-            missed += sum(1 for i in range(switchable) if i >= len(switched_at))
-            delays += [switched_at[i] - done_at[i] for i in range(min(len(done_at), len(switched_at)))
-                       if true_at[i] > i]
+            missed += sum(1 for i in range(switchable) if i not in gone)
+            on_time: dict[int, int] = {}  # subgoal -> the first switch that left it once it was done
+            for k, i in enumerate(gone):
+                if true_at[k] > i and i < len(done_at):
+                    on_time.setdefault(i, k)
+            delays += [switched_at[k] - done_at[i] for i, k in on_time.items()]
         out["missed_switches"] = missed
         out["median_switch_delay_steps"] = float(np.median(delays)) if delays else None
     return out

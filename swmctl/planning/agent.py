@@ -1,7 +1,9 @@
 """The closed-loop planning agent: plan ``horizon`` actions, execute the first ``execute``, replan.
 
 Subgoals are pursued in order; before each plan the world model's zero-horizon answers on the
-current frame decide whether the current subgoal is complete (``Subgoal.is_done``). A proposer
+current frame decide whether the current subgoal is complete (``Subgoal.is_done``), and, for a
+subgoal with an undo threshold, whether the one before it has come undone (``Subgoal.is_undone``:
+the cube was dropped), which sends the agent back to it. A proposer
 (a base policy) gives the starting sequences; without one, MPPI warm-starts from the previous plan
 shifted by the executed actions and the gradient planner starts from that shifted plan too.
 ``SubgoalProposers`` holds one proposer per subgoal (a multi-step task's push policies): the one of
@@ -76,6 +78,8 @@ class AgentStats:
     model_calls: int = 0
     value_gain: list[float] = field(default_factory=list)  # V(plan) - V(proposal) where a proposal exists
     subgoal_switches: list[int] = field(default_factory=list)  # step at which each subgoal was judged done
+    switched_from: list[int] = field(default_factory=list)  # the subgoal each of those switches left
+    subgoal_reverts: list[int] = field(default_factory=list)  # steps at which the agent went back a subgoal
     # every act() call chooses one chunk; its whole time (image encoding, completion test, proposals,
     # plan) is what a chunk costs, where plan_seconds counts the planner alone
     decisions: int = 0
@@ -123,11 +127,22 @@ class PlanningAgent:
         if self.proposer is not None:
             self.proposer.reset()
 
-    def _advance_subgoals(self, features: torch.Tensor) -> None:
-        while self.subgoal_index < len(self.spec.subgoals) - 1:
-            goal = self.spec.subgoals[self.subgoal_index]
+    def _update_subgoal(self, features: torch.Tensor) -> None:
+        """Go back while the subgoal before the current one has come undone, then forward while the
+        current one is done. An undo threshold is below its completion threshold, so the same
+        answers never send the agent back and forth within one decision."""
+        goals = self.spec.subgoals
+        while self.subgoal_index > 0 and goals[self.subgoal_index - 1].undo_threshold is not None:
+            before = goals[self.subgoal_index - 1]
+            if not before.is_undone(zero_horizon_p_yes(self.model, before.questions, features)):
+                break
+            self.subgoal_index -= 1
+            self.stats.subgoal_reverts.append(self.steps)
+        while self.subgoal_index < len(goals) - 1:
+            goal = goals[self.subgoal_index]
             if not goal.is_done(zero_horizon_p_yes(self.model, goal.questions, features)):
                 break
+            self.stats.switched_from.append(self.subgoal_index)
             self.subgoal_index += 1
             self.stats.subgoal_switches.append(self.steps)
 
@@ -165,7 +180,7 @@ class PlanningAgent:
             with torch.no_grad():
                 features = self.model.encode_image(frame)  # once for the completion test and the plan
             if len(self.spec.subgoals) > 1:
-                self._advance_subgoals(features)
+                self._update_subgoal(features)
         if isinstance(self.proposer, SubgoalProposers):
             self.proposer.select(self.subgoal_index)
         proposals = None

@@ -168,7 +168,8 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
              ood: bool, out: Path | None, workers: int, videos: int, settings: Sequence[str] | None,
              execute: int, horizon: int, subchunk: int, proposals: int | None, max_steps: int | None,
              progress: bool, json_out: bool, report: bool = True, avd: Path | None = None,
-             objective: str | None = None, done_threshold: float | None = None) -> dict[str, Any]:
+             objective: str | None = None, done_threshold: float | None = None,
+             undo_threshold: float | None = None) -> dict[str, Any]:
     from swmctl.evaluation.runner import EvalConfig, evaluate
     from swmctl.model.commands import resolve_checkpoint
     from swmctl.utils.seeds import parse_seed_spec
@@ -244,7 +245,8 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
                      policy=str(policy) if policy else None, subgoal_policies=subgoal_policies,
                      planner=name, planner_settings=chosen,
                      ood=ood, horizon=horizon, subchunk=subchunk, execute=execute, proposals=proposals,
-                     max_steps=max_steps, objective=objective, done_threshold=done_threshold)
+                     max_steps=max_steps, objective=objective, done_threshold=done_threshold,
+                     undo_threshold=undo_threshold)
     check_out_folder(out, "evaluation")
     cfg.check()
     bar = Progress(TextColumn("[bold]eval"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
@@ -378,6 +380,8 @@ def subgoal_line(a: dict[str, Any]) -> str:
         delay = a["median_switch_delay_steps"]
         line += (f", {a['missed_switches']} missed (done, never left); median delay "
                  f"{'-' if delay is None else f'{delay:.0f}'} steps after the env's completion")
+    if "subgoal_reverts" in a:
+        line += f"; {a['subgoal_reverts']} reverts (a passed subgoal judged undone)"
     return line
 
 

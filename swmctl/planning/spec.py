@@ -5,7 +5,9 @@ $SWMCTL_TASK_SPECS). It declares its slots and a list of subgoals; each subgoal 
 SAQA family (so the wording is the family's canonical planner wording, one the model was trained
 on) or as literal ``text`` with ``{slot}`` placeholders, a desired answer, a positive weight, and
 which questions form the completion test (``done: true``): the subgoal is complete when the
-model's zero-horizon p(desired answer) of each of them exceeds ``done_threshold``.
+model's zero-horizon p(desired answer) of each of them exceeds ``done_threshold``. A subgoal may
+also say ``undo_threshold``: once the agent has moved past it, it goes back to it when that
+score falls below the threshold (a dropped cube: "grasped" was done and is no longer).
 
 A task name (``push_red_moon_to_blue_cube``, ``separate_green_star_from_red_moon_and_blue_cube``,
 ``stack_blue_yellow``) is parsed by its world's task grammar into families and slot values;
@@ -26,7 +28,7 @@ from swmctl.errors import SwmctlError
 from swmctl.utils.io import read_yaml_mapping
 
 _FAMILY_KEYS = {"world", "slots", "subgoals"}
-_SUBGOAL_KEYS = {"name", "done_threshold", "questions", "objective"}
+_SUBGOAL_KEYS = {"name", "done_threshold", "undo_threshold", "questions", "objective"}
 # What the planners maximise (swmctl.planning.value): the sum of W log p(desired) or of W p.
 OBJECTIVES = ("logprob", "prob")
 DEFAULT_OBJECTIVE = "logprob"
@@ -39,6 +41,15 @@ def check_done_threshold(threshold: Any, name: str) -> float:
     if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0 < threshold < 1:
         raise SwmctlError(f"{name} must be in (0, 1), got {threshold!r}")
     return float(threshold)
+
+
+def check_undo_threshold(undo: Any, done: float, name: str) -> float:
+    """``undo`` if it is a number in (0, ``done``): below the completion threshold, so that a
+    subgoal just judged done is never judged undone by the same answers."""
+    value = check_done_threshold(undo, name)
+    if value >= done:
+        raise SwmctlError(f"{name} must be below the completion threshold {done}, got {undo!r}")
+    return value
 
 
 def check_objective(objective: str | None) -> str | None:
@@ -64,6 +75,8 @@ class Subgoal:
     terms: tuple[Term, ...]
     done_threshold: float = 0.9
     objective: str | None = None  # the spec's choice for this subgoal; None: DEFAULT_OBJECTIVE
+    # once passed, the agent returns to this subgoal when its done score falls below this (None: never)
+    undo_threshold: float | None = None
 
     @property
     def questions(self) -> list[str]:
@@ -89,6 +102,10 @@ class Subgoal:
         """Completion test on zero-horizon p(yes) of ``questions`` (one value per term)."""
         return self.done_score(p_yes_now) > self.done_threshold
 
+    def is_undone(self, p_yes_now: np.ndarray) -> bool:
+        """Whether a subgoal the agent has moved past no longer holds (never without ``undo_threshold``)."""
+        return self.undo_threshold is not None and self.done_score(p_yes_now) < self.undo_threshold
+
 
 @dataclass(frozen=True)
 class TaskSpec:
@@ -100,12 +117,26 @@ class TaskSpec:
         """This spec with every subgoal's completion threshold replaced (None: unchanged)."""
         if threshold is None:
             return self
-        return replace(self, subgoals=tuple(replace(g, done_threshold=float(threshold)) for g in self.subgoals))
+        goals = tuple(replace(g, done_threshold=float(threshold)) for g in self.subgoals)
+        for g in goals:
+            if g.undo_threshold is not None:
+                check_undo_threshold(g.undo_threshold, g.done_threshold, f"{self.task}: {g.name}: undo_threshold")
+        return replace(self, subgoals=goals)
+
+    def with_undo_threshold(self, threshold: float | None) -> "TaskSpec":
+        """This spec with every non-final subgoal's undo threshold replaced (None: unchanged; the
+        final subgoal ends the task, there is nothing to go back from)."""
+        if threshold is None:
+            return self
+        goals = [replace(g, undo_threshold=check_undo_threshold(threshold, g.done_threshold, "--undo-threshold"))
+                 for g in self.subgoals[:-1]]
+        return replace(self, subgoals=(*goals, self.subgoals[-1]))
 
     def describe(self) -> str:
         lines = [f"task {self.task} ({self.world}), {len(self.subgoals)} subgoal(s)"]
         for i, g in enumerate(self.subgoals):
-            lines.append(f"  {i + 1}. {g.name} (done when p > {g.done_threshold})")
+            undo = "" if g.undo_threshold is None else f", undone when p < {g.undo_threshold}"
+            lines.append(f"  {i + 1}. {g.name} (done when p > {g.done_threshold}{undo})")
             for t in g.terms:
                 lines.append(f"     {t.weight:.2f} x p({'yes' if t.desired else 'no'} | {t.question})"
                              + ("  [done test]" if t.done else ""))
@@ -197,6 +228,9 @@ def build_subgoals(path: Path, values: Mapping[str, Any]) -> tuple[str, tuple[Su
         where = f"{path} subgoal {gi + 1}"
         g = _checked_mapping(g, _SUBGOAL_KEYS, where)
         thr = check_done_threshold(g.get("done_threshold", 0.9), f"{where}: done_threshold")
+        undo = g.get("undo_threshold")
+        if undo is not None:
+            undo = check_undo_threshold(undo, thr, f"{where}: undo_threshold")
         items = g.get("questions")
         if not isinstance(items, list) or not items:
             raise SwmctlError(f"{where}: questions must be a non-empty list")
@@ -224,7 +258,7 @@ def build_subgoals(path: Path, values: Mapping[str, Any]) -> tuple[str, tuple[Su
             raise SwmctlError(f"{where}: objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
         name = _PLACEHOLDER.sub(lambda m: text_values.get(m.group(1), m.group(0)),
                                 str(g.get("name", f"subgoal {gi + 1}")))
-        out.append(Subgoal(name, tuple(terms), float(thr), objective))
+        out.append(Subgoal(name, tuple(terms), float(thr), objective, undo))
     return world, tuple(out)
 
 
