@@ -305,7 +305,7 @@ def eval_cmd(
     undo_threshold: Optional[float] = typer.Option(None, help="Go back to a subgoal already passed when its "
                                                    "zero-horizon p(desired) falls below this (a dropped cube), "
                                                    "in (0, the completion threshold). Default: each subgoal's "
-                                                   "spec (OGBench stacking: see templates/tasks/ogbench/stack.yaml)."),
+                                                   "spec; the shipped specs never go back."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
     json_out: bool = typer.Option(False, "--json", help="Print the aggregate as JSON."),
     report: bool = typer.Option(True, "--report/--no-report", help="Write report.html into the output folder."),
@@ -314,11 +314,13 @@ def eval_cmd(
 
     Writes eval_info.json (per-episode seeds and outcomes, aggregates), episodes/, videos/ and report.html.
     """
-    from swmctl.planning.commands import run_eval
+    from swmctl.planning.commands import EvalRequest, run_eval
 
-    run_eval(task, model, policy, planner, seeds, ood, out, workers, videos, settings, execute, horizon,
-             subchunk, proposals, max_steps, progress, json_out, report=report, avd=avd, objective=objective,
-             done_threshold=done_threshold, undo_threshold=undo_threshold)
+    run_eval(EvalRequest(task=task, model=model, policy=policy, planner=planner, seeds=seeds, ood=ood, out=out,
+                         workers=workers, videos=videos, settings=settings, execute=execute, horizon=horizon,
+                         subchunk=subchunk, proposals=proposals, max_steps=max_steps, objective=objective,
+                         done_threshold=done_threshold, undo_threshold=undo_threshold, avd=avd,
+                         progress=progress, json_out=json_out, report=report))
 
 
 @app.command("report")

@@ -252,6 +252,8 @@ PLAN = ("plan", "--task", "reach_blue_cube", "--set", "iterations=1", "--set", "
     (lambda d: (*EVAL, "--model", d / "run", "--out", "e", "--proposals", "0"), "--proposals must be >= 1"),
     (lambda d: (*EVAL, "--model", d / "run", "--out", "e", "--planner", "select"), "--planner select picks the best"),
     (lambda d: (*EVAL, "--model", d / "run", "--out", "e", "--objective", "p"), "unknown objective 'p'"),
+    (lambda d: (*EVAL, "--model", d / "run", "--out", "e", "--undo-threshold", "0.95"), "below the completion threshold"),
+    (lambda d: (*EVAL, "--model", d / "run", "--out", "e", "--undo-threshold", "nan"), "--undo-threshold must be in (0, 1)"),
     (lambda d: (*PLAN, "--model", d / "run", "--image", d / "frame.png", "--objective", "log"), "unknown objective"),
     (lambda d: ("make-saqa", d / "play", "--out", "s", "--seed", "-1"), "--seed must be >= 0"),
     (lambda d: ("make-saqa", d / "play", "--out", "s", "--test-fraction", "nan"), "finite"),

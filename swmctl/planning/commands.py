@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -164,12 +165,40 @@ def default_planning(planner: str | None, proposals: int | None, n_policies: int
     return planner, proposals
 
 
-def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path] | None, planner: str | None, seeds: str,
-             ood: bool, out: Path | None, workers: int, videos: int, settings: Sequence[str] | None,
-             execute: int, horizon: int, subchunk: int, proposals: int | None, max_steps: int | None,
-             progress: bool, json_out: bool, report: bool = True, avd: Path | None = None,
-             objective: str | None = None, done_threshold: float | None = None,
-             undo_threshold: float | None = None) -> dict[str, Any]:
+@dataclass(frozen=True)
+class EvalRequest:
+    """What ``swmctl eval`` was asked, as given (None: the default ``run_eval`` resolves)."""
+
+    task: str | None
+    model: Path | None = None
+    policy: Path | Sequence[Path] | None = None  # one base policy, or one per subgoal
+    planner: str | None = AUTO_PLANNER
+    seeds: str = "6000-6049"
+    ood: bool = False
+    out: Path | None = None
+    workers: int = 1
+    videos: int = 2
+    settings: Sequence[str] | None = None  # planner key=value
+    execute: int = 4
+    horizon: int = 16
+    subchunk: int = 8
+    proposals: int | None = None
+    max_steps: int | None = None
+    objective: str | None = None
+    done_threshold: float | None = None
+    undo_threshold: float | None = None
+    avd: Path | None = None
+    progress: bool = True
+    json_out: bool = False
+    report: bool = True
+
+
+def run_eval(req: EvalRequest) -> dict[str, Any]:
+    """Resolve the defaults of ``req``, check every input, evaluate (resumable) and print the result."""
+    task, model, policy, planner, proposals, objective, out = (req.task, req.model, req.policy, req.planner,
+                                                               req.proposals, req.objective, req.out)
+    seeds, ood, workers, videos, settings, avd = req.seeds, req.ood, req.workers, req.videos, req.settings, req.avd
+    execute, horizon, subchunk, max_steps = req.execute, req.horizon, req.subchunk, req.max_steps
     from swmctl.evaluation.runner import EvalConfig, evaluate
     from swmctl.model.commands import resolve_checkpoint
     from swmctl.utils.seeds import parse_seed_spec
@@ -245,13 +274,13 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
                      policy=str(policy) if policy else None, subgoal_policies=subgoal_policies,
                      planner=name, planner_settings=chosen,
                      ood=ood, horizon=horizon, subchunk=subchunk, execute=execute, proposals=proposals,
-                     max_steps=max_steps, objective=objective, done_threshold=done_threshold,
-                     undo_threshold=undo_threshold)
+                     max_steps=max_steps, objective=objective, done_threshold=req.done_threshold,
+                     undo_threshold=req.undo_threshold)
     check_out_folder(out, "evaluation")
     cfg.check()
     bar = Progress(TextColumn("[bold]eval"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
                    TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=Console(stderr=True),
-                   disable=not progress)
+                   disable=not req.progress)
     succ = {"n": 0, "k": 0}
     t0 = time.perf_counter()
     with FolderLock(out), bar:  # the lock first: a refusal prints one line, no progress bar
@@ -267,11 +296,11 @@ def run_eval(task: str | None, model: Path | None, policy: Path | Sequence[Path]
 
         info = evaluate(cfg, out, workers=workers, videos=videos, on_episode=on_episode)
     page = None
-    if report:
+    if req.report:
         from swmctl.report import write_report
 
         page = write_report([out], out / "report.html")
-    if json_out:
+    if req.json_out:
         print(json.dumps(info["aggregated"]))
     else:
         print_eval_table([info], title=f"eval -> {out}")

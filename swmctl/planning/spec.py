@@ -128,8 +128,9 @@ class TaskSpec:
         final subgoal ends the task, there is nothing to go back from)."""
         if threshold is None:
             return self
-        goals = [replace(g, undo_threshold=check_undo_threshold(threshold, g.done_threshold, "--undo-threshold"))
-                 for g in self.subgoals[:-1]]
+        for g in self.subgoals:  # the final one too: a threshold is valid or not whatever the task
+            check_undo_threshold(threshold, g.done_threshold, "--undo-threshold")
+        goals = [replace(g, undo_threshold=float(threshold)) for g in self.subgoals[:-1]]
         return replace(self, subgoals=(*goals, self.subgoals[-1]))
 
     def describe(self) -> str:
