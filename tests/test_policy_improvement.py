@@ -357,6 +357,23 @@ def test_multistep_closed_loop_switches_subgoal_and_policy_on_zero_horizon_answe
     assert saved["subgoal_policies"] == [str(tmp_path / "policy0"), str(tmp_path / "policy1")]
 
 
+def test_subgoal_trace_shows_each_decisions_done_scores_the_agents_subgoal_and_the_envs(tmp_path, monkeypatch):
+    spec = importlib.util.spec_from_file_location("subgoal_trace", SCRIPT.parent / "subgoal_trace.py")
+    trace = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(trace)
+    monkeypatch.setattr(SemanticWorldModel, "load", staticmethod(lambda path: FlippingWorldModel(flip_after=2)))
+    for i in (0, 1):
+        tiny_policy(seed=i).save(tmp_path / f"policy{i}")
+    cfg = EvalConfig(world="langtable", task=MS1, seeds=(6000,), model="stub", planner=None, max_steps=16,
+                     subgoal_policies=(str(tmp_path / "policy0"), str(tmp_path / "policy1")))
+    out = trace.trace_episode(cfg, 6000)
+    rows = out["decisions"]
+    assert out["steps"] == 16 and [r["step"] for r in rows] == [0, 4, 8, 12]
+    assert [r["subgoal"] for r in rows] == [0, 0, 1, 1] and rows[2]["subgoal_before"] == 0
+    assert rows[0]["done_scores"][0] < 0.5 < rows[2]["done_scores"][0]  # the stub's answers flipped to yes
+    assert all(r["env_subgoal"] == 0 for r in rows)  # the env never saw the first push done: premature
+
+
 def test_subgoal_summary_counts_premature_missed_and_the_delay_of_switches_on_time():
     from swmctl.evaluation.runner import subgoal_summary
 
