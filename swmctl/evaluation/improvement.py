@@ -84,8 +84,11 @@ class Row:
 
     @property
     def switches_subgoals(self) -> bool:
-        """The agent judges subgoals on this row: a multi-step row, or OGBench stacking (grasp, then place)."""
-        return self.multistep or self.task.startswith("stack_")
+        """The task's spec has several subgoals (multi-step; OGBench stacking: grasp, then place):
+        an agent with a world model judges when to switch."""
+        from swmctl.planning.spec import load_task_spec
+
+        return len(load_task_spec(self.world, self.task).subgoals) > 1
 
     @property
     def policy_tasks(self) -> tuple[str, ...]:
@@ -345,8 +348,8 @@ class Plan:
                       model=model if needs_model else None, max_steps=self.cfg.eval_max_steps)
         if row.multistep:
             common["done_threshold"] = self.cfg.done_threshold
-        if row.multistep or (row.switches_subgoals and column != "base"):
-            common["undo_threshold"] = self.cfg.undo_threshold  # the base alone judges subgoals on multi-step rows only
+        if needs_model and row.switches_subgoals:  # only an agent with a world model judges its subgoals
+            common["undo_threshold"] = self.cfg.undo_threshold
         given = [p for p in (common["model"], kw["planner_settings"].get("avd")) if p and p in self.given]
         after = {"after": {d: self.cells[d].key for d in deps}, "files": {p: _modified(p) for p in given}}
         out = self.root / "eval" / row.id / f"{column}_{_digest([EvalConfig(**common, **kw).identity(), after])}"

@@ -195,34 +195,33 @@ class EvalRequest:
 
 def run_eval(req: EvalRequest) -> dict[str, Any]:
     """Resolve the defaults of ``req``, check every input, evaluate (resumable) and print the result."""
-    task, model, policy, planner, proposals, objective, out = (req.task, req.model, req.policy, req.planner,
-                                                               req.proposals, req.objective, req.out)
-    seeds, ood, workers, videos, settings, avd = req.seeds, req.ood, req.workers, req.videos, req.settings, req.avd
-    execute, horizon, subchunk, max_steps = req.execute, req.horizon, req.subchunk, req.max_steps
+    # the inputs that get resolved below (defaults, shipped checkpoints); the rest are read from req
+    model, policy, planner = req.model, req.policy, req.planner
+    proposals, objective, out = req.proposals, req.objective, req.out
     from swmctl.evaluation.runner import EvalConfig, evaluate
     from swmctl.model.commands import resolve_checkpoint
     from swmctl.utils.seeds import parse_seed_spec
 
-    if task is None:
+    if req.task is None:
         raise SwmctlError("swmctl eval needs --task TASK")
     # --policy once: one base policy; once per subgoal of a multi-step task: switched with the subgoal
     policies = [] if policy is None else [policy] if isinstance(policy, (str, Path)) else list(policy)
     if len(policies) > 1 and planner == "idql":
         raise SwmctlError("--planner idql takes one --policy (an IDQL run), not one per subgoal")
-    check_chunk_options(horizon, subchunk, execute)
+    check_chunk_options(req.horizon, req.subchunk, req.execute)
     from swmctl.planning.spec import check_objective
 
     check_objective(objective)
     validate.optional(validate.count, "--proposals", proposals)
-    validate.optional(validate.count, "--max-steps", max_steps)
-    if planner in (None, "none") and settings:
+    validate.optional(validate.count, "--max-steps", req.max_steps)
+    if planner in (None, "none") and req.settings:
         raise SwmctlError("--set applies to a planner, not to --planner none")
-    seed_list = parse_seed_spec(seeds)
+    seed_list = parse_seed_spec(req.seeds)
     # the first policy stands for all of them here: the world model comes from its world
-    model, first = eval_defaults(task, model, policies[0] if policies else None, planner)
+    model, first = eval_defaults(req.task, model, policies[0] if policies else None, planner)
     auto = planner == AUTO_PLANNER
     n_policies = len(policies) or int(first is not None)
-    planner, proposals = default_planning(planner, proposals, n_policies, world_of_task(task))
+    planner, proposals = default_planning(planner, proposals, n_policies, world_of_task(req.task))
     chosen_note = None  # said once the inputs have checked out, so that an input error stays a single line
     if auto and n_policies:
         best_of = f" from the best of {proposals} base-policy samples" if proposals > 1 else ""
@@ -242,39 +241,39 @@ def run_eval(req: EvalRequest) -> dict[str, Any]:
     if planner == "gradient" and n_policies >= 1 and objective is None:
         from swmctl.planning.spec import load_task_spec
 
-        spec_sets = any(g.objective for g in load_task_spec(world, task).subgoals)
+        spec_sets = any(g.objective for g in load_task_spec(world, req.task).subgoals)
         objective = default_objective(planner, n_policies, objective, spec_sets)
         if objective is not None:
             note = f"objective: {objective} (the default for gradient over a base policy; --objective logprob chooses)"
             chosen_note = note if chosen_note is None else f"{chosen_note}\n{note}"
     name = None if planner in (None, "none") else planner
-    out = Path(out) if out is not None else Path("eval") / f"{task}{'_ood' if ood else ''}_{name or 'policy'}"
-    if avd is not None and name != "avd":
+    out = Path(out) if out is not None else Path("eval") / f"{req.task}{'_ood' if req.ood else ''}_{name or 'policy'}"
+    if req.avd is not None and name != "avd":
         raise SwmctlError("--avd goes with --planner avd")
     if name == "idql":  # the IDQL agent acts alone: its proposer picks the highest-Q chunk
         from swmctl.evaluation.runner import idql_proposer
 
         if policy is None:
             raise SwmctlError("--planner idql needs --policy IDQL_RUN ('swmctl train --kind idql')")
-        chosen = parse_settings(settings)
-        idql_proposer(str(policy), world, execute, chosen)  # validate before any worker starts
+        chosen = parse_settings(req.settings)
+        idql_proposer(str(policy), world, req.execute, chosen)  # validate before any worker starts
     elif name is not None and ckpt is None:
         raise SwmctlError("planning needs --model RUN_DIR (or --planner none with --policy)")
     chosen = chosen if name == "idql" else {}
     if name not in (None, "idql"):
         from swmctl.planning.base import get_planner
 
-        chosen = planner_settings(name, world, parse_settings(settings))
+        chosen = planner_settings(name, world, parse_settings(req.settings))
         if name == "avd":
             from swmctl.planning.avd import eval_settings
 
-            chosen = eval_settings(avd, chosen, out)
+            chosen = eval_settings(req.avd, chosen, out)
         get_planner(name, **chosen)  # validate before any worker starts
-    cfg = EvalConfig(world=world, task=task, seeds=tuple(seed_list), model=str(ckpt) if ckpt else None,
+    cfg = EvalConfig(world=world, task=req.task, seeds=tuple(seed_list), model=str(ckpt) if ckpt else None,
                      policy=str(policy) if policy else None, subgoal_policies=subgoal_policies,
                      planner=name, planner_settings=chosen,
-                     ood=ood, horizon=horizon, subchunk=subchunk, execute=execute, proposals=proposals,
-                     max_steps=max_steps, objective=objective, done_threshold=req.done_threshold,
+                     ood=req.ood, horizon=req.horizon, subchunk=req.subchunk, execute=req.execute, proposals=proposals,
+                     max_steps=req.max_steps, objective=objective, done_threshold=req.done_threshold,
                      undo_threshold=req.undo_threshold)
     check_out_folder(out, "evaluation")
     cfg.check()
@@ -294,7 +293,7 @@ def run_eval(req: EvalRequest) -> dict[str, Any]:
             bar.update(tid, completed=done, info=f"success {succ['k']}/{succ['n']}  "
                        f"{(time.perf_counter() - t0) / succ['n']:.1f} s/episode")
 
-        info = evaluate(cfg, out, workers=workers, videos=videos, on_episode=on_episode)
+        info = evaluate(cfg, out, workers=req.workers, videos=req.videos, on_episode=on_episode)
     page = None
     if req.report:
         from swmctl.report import write_report
