@@ -43,27 +43,26 @@ def trace_episode(cfg: Any, seed: int) -> dict[str, Any]:
     and after the completion test, the env's subgoal progress)."""
     from swmctl.evaluation.envs import make_eval_env
     from swmctl.evaluation.runner import build_agent, run_episode
-    from swmctl.planning.agent import zero_horizon_p_yes
+    from swmctl.planning.agent import Decision, zero_horizon_p_yes
 
     agent, env = build_agent(cfg), make_eval_env(cfg.world, cfg.task, cfg.ood, cfg.max_steps)
     rows: list[dict[str, Any]] = []
     last_info: dict[str, Any] = {}
-    observe, update = agent.observe, agent._update_subgoal
+    observe = agent.observe
 
     def observe_and_keep(frame: Any, info: dict[str, Any] | None = None) -> None:
         last_info.clear()
         last_info.update(info or {})
         observe(frame, info)
 
-    def update_and_trace(features: Any) -> None:
-        scores = [round(g.done_score(zero_horizon_p_yes(agent.model, g.questions, features)), 4)
+    def trace(decision: Decision) -> None:
+        scores = [round(g.done_score(zero_horizon_p_yes(agent.model, g.questions, decision.features)), 4)
                   for g in agent.spec.subgoals]
-        before = agent.subgoal_index
-        update(features)
-        rows.append({"step": agent.steps, "done_scores": scores, "subgoal_before": before,
-                     "subgoal": agent.subgoal_index, "env_subgoal": int(last_info.get("subgoal_index", -1))})
+        rows.append({"step": decision.step, "done_scores": scores, "subgoal_before": decision.subgoal_before,
+                     "subgoal": decision.subgoal, "env_subgoal": int(last_info.get("subgoal_index", -1))})
 
-    agent.observe, agent._update_subgoal = observe_and_keep, update_and_trace  # this instance only
+    agent.observe = observe_and_keep  # this instance only: the env's progress arrives with each step
+    agent.on_decision = trace
     rec = run_episode(cfg, seed, env, agent)
     env.close()
     return {"seed": seed, "success": rec["success"], "steps": rec["steps"], "decisions": rows}

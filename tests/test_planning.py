@@ -267,6 +267,22 @@ def test_agent_goes_back_to_a_passed_subgoal_that_comes_undone_only_with_an_undo
             assert agent.stats.switched_from == [0, 0]
 
 
+def test_agent_hands_each_decision_to_its_on_decision_hook():
+    model = StubModel()
+    first = Subgoal("first", (Term(DONE, True, 1.0, done=True),))
+    agent = PlanningAgent(model, TaskSpec("two_steps", "langtable", (first, GO_RIGHT)),
+                          get_planner("mppi", iterations=1), horizon=16, subchunk=8, execute=4)
+    seen = []
+    agent.on_decision = seen.append
+    for done_now in (False, True, True):
+        model.done_now = done_now
+        chunk = agent.act(IMAGE)
+        assert np.array_equal(seen[-1].actions[:4], chunk)  # the hook sees the chunk that is executed
+    assert [(d.step, d.subgoal_before, d.subgoal) for d in seen] == [(0, 0, 0), (4, 0, 1), (8, 1, 1)]
+    assert all(d.features is not None and d.actions.shape == (16, 2) for d in seen)
+    assert PlanningAgent.on_decision is None  # set on one instance only
+
+
 def test_undo_threshold_lies_below_the_completion_threshold():
     goal = Subgoal("first", (Term(DONE, True, 1.0, done=True),))
     spec = TaskSpec("two_steps", "langtable", (goal, GO_RIGHT))

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 import torch
@@ -86,6 +86,17 @@ class AgentStats:
     act_seconds: float = 0.0
 
 
+@dataclass(frozen=True)
+class Decision:
+    """What one ``act`` call decided, handed to the agent's ``on_decision`` hook (tracing, logging)."""
+
+    step: int  # env steps taken before this decision
+    subgoal_before: int  # the agent's subgoal before its completion test
+    subgoal: int  # the subgoal it planned for
+    features: Any  # the frame's ``encode_image`` features (None when no world model read the frame)
+    actions: np.ndarray  # the chosen chunk, (horizon, A) raw actions
+
+
 def zero_horizon_p_yes(model: Scorer, questions: Sequence[str], features: Any) -> np.ndarray:
     """p(yes) of each question about the current frame (no actions), from its ``encode_image``
     features: what the completion test of a subgoal reads."""
@@ -97,8 +108,12 @@ def zero_horizon_p_yes(model: Scorer, questions: Sequence[str], features: Any) -
 class PlanningAgent:
     """Acts in an env by planning with a world model (``planner=None``: the proposer acts alone).
 
-    ``spec`` may be given later, per episode, with ``reset(spec)``.
+    ``spec`` may be given later, per episode, with ``reset(spec)``. ``on_decision``, if set, is
+    called with a ``Decision`` at the end of every ``act``: a public hook for tracing the agent
+    (benchmarks/subgoal_trace.py) without reaching into its internals.
     """
+
+    on_decision: Callable[[Decision], None] | None = None
 
     def __init__(self, model: Scorer, spec: TaskSpec | None, planner: Planner | None, horizon: int = 16,
                  subchunk: int = 8, execute: int = 4, proposer: Proposer | None = None,
@@ -176,6 +191,7 @@ class PlanningAgent:
         """
         t0 = time.perf_counter()
         features = None
+        subgoal_before = self.subgoal_index
         if self.model is not None and (self.planner is not None or len(self.spec.subgoals) > 1):
             with torch.no_grad():
                 features = self.model.encode_image(frame)  # once for the completion test and the plan
@@ -202,6 +218,8 @@ class PlanningAgent:
                 self.stats.value_gain.append(result.value - result.value_before)
             plan = result.actions
         self.previous = plan
+        if self.on_decision is not None:
+            self.on_decision(Decision(self.steps, subgoal_before, self.subgoal_index, features, plan))
         self.steps += self.execute
         self.stats.decisions += 1
         self.stats.act_seconds += time.perf_counter() - t0
