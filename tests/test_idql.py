@@ -12,7 +12,8 @@ from swmctl.errors import SwmctlError
 from swmctl.policies.commands import run_train_idql
 from swmctl.policies.idql import (IDQLConfig, IDQLPolicy, expectile_loss, expectile_weights, polyak_update,
                                   select_best, td_target)
-from swmctl.policies.idql_data import build_transitions, chunk_labels, langtable_success_step, world_episodes
+from swmctl.policies.idql_data import (build_transitions, chunk_labels, langtable_success_step, ogbench_success_step,
+                                       world_episodes)
 from swmctl.policies.idql_train import IDQLTrainConfig, critic_losses, train_idql
 from swmctl.policies.config import PolicyConfig
 from swmctl.policies.normalize import MinMaxNormalizer, PolicyNormalization
@@ -122,6 +123,26 @@ def test_reward_labels_of_an_episode_with_a_known_success_step():
     assert nxt.tolist() == [4] * 8 + [4, 3, 2, 1]
     kept, r, done, _ = chunk_labels(5, -1, 4)
     assert kept.all() and not r.any() and not done.any()
+
+
+def test_ogbench_reward_labels_use_the_stored_success_step_or_recompute_stacking_from_states():
+    """Cubes: red 0, blue 1, yellow 2, green 3. Blue rises onto yellow at step 3 while the gripper
+    still holds it, and is released at step 5: the first success is 5 (stacked and released)."""
+    T = 8
+    pos = np.zeros((T, 4, 3))
+    pos[:, :, 0] = np.arange(4) * 0.1
+    pos[3:, 1] = pos[3:, 2] + [0.0, 0.0, 0.04]  # blue on yellow from step 3
+    touching = np.zeros((T, 4, 4), bool)
+    touching[3:, 1, 2] = touching[3:, 2, 1] = True
+    gripper = np.zeros((T, 4), bool)
+    gripper[:5, 1] = True  # holding blue until step 5
+    states = {"cube_pos": pos, "cube_touching": touching, "gripper_touching": gripper}
+    assert ogbench_success_step("stack_blue_yellow", states, {"task": "reach_red"}) == 5  # another task's episode
+    assert ogbench_success_step("stack_blue_on_yellow_cube", states, {}) == 5  # a longer name of the same task
+    assert ogbench_success_step("stack_yellow_blue", states, {}) == -1  # yellow never rises onto blue
+    assert ogbench_success_step("reach_blue", states, {}) == 0  # touched from the start
+    # an episode collected for this very task carries its env-judged step (the pads' own contacts)
+    assert ogbench_success_step("stack_blue_yellow", states, {"task": "stack_blue_yellow", "success_step": 6}) == 6
 
 
 def test_transitions_index_the_right_frames(store):
