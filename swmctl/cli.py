@@ -255,10 +255,11 @@ def plan(
 
     Prints the planned actions, the value before/after and the time, and writes them to --out.
     """
-    from swmctl.planning.commands import run_plan
+    from swmctl.planning.commands import PlanRequest, run_plan
 
-    run_plan(model, task, image, planner, proposal, settings, out, subgoal, horizon, subchunk, seed, json_out,
-             objective=objective)
+    run_plan(PlanRequest(task=task, image=image, model=model, planner=planner, proposal=proposal, settings=settings,
+                         out=out, subgoal=subgoal, horizon=horizon, subchunk=subchunk, seed=seed,
+                         objective=objective, json_out=json_out))
 
 
 @app.command("eval")

@@ -1,5 +1,6 @@
 """Closed-loop evaluation: eval_info.json, resume, videos, intervals, and the plan/eval commands."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -104,6 +105,20 @@ def test_plan_command_writes_actions_and_reports_values(tiny_model, frame_png, t
                "--planner", "gradient", "--proposal", tmp_path / "prop.npy", "--set", "iterations=2")
     assert r.returncode == 0, r.stderr
     assert "value before" in r.stdout and "after" in r.stdout
+
+
+def test_run_plan_is_a_library_call_that_returns_its_report(tiny_model, frame_png, tmp_path, capsys):
+    from swmctl.planning.commands import PlanRequest, run_plan
+
+    req = PlanRequest(task="reach_blue_cube", image=frame_png, model=tiny_model, out=tmp_path / "a.npy",
+                      settings=["iterations=2"], seed=3, json_out=True)
+    rep = run_plan(req)
+    assert json.loads(capsys.readouterr().out) == rep  # what it prints is what it returns
+    np.testing.assert_array_equal(np.load(tmp_path / "a.npy"), np.asarray(rep["actions"], np.float32))
+    again = run_plan(dataclasses.replace(req, out=tmp_path / "b.npy"))
+    assert again["actions"] == rep["actions"]  # the same seed plans the same chunk
+    with pytest.raises(SwmctlError, match="--subgoal must be in 1..1"):
+        run_plan(dataclasses.replace(req, subgoal=2))
 
 
 @pytest.mark.parametrize("case, message", [

@@ -47,9 +47,28 @@ def planner_settings(name: str, world: str, overrides: dict[str, Any]) -> dict[s
     return {**base, **overrides}
 
 
-def run_plan(model: Path | None, task: str | None, image: Path | None, planner: str, proposal: Path | None,
-             settings: Sequence[str] | None, out: Path, subgoal: int, horizon: int, subchunk: int, seed: int,
-             json_out: bool, objective: str | None = None) -> None:
+@dataclass(frozen=True)
+class PlanRequest:
+    """What ``swmctl plan`` was asked, as given (None: the default ``run_plan`` resolves)."""
+
+    task: str | None
+    image: Path | None
+    model: Path | None = None
+    planner: str = "mppi"
+    proposal: Path | None = None  # (horizon, action_dim) .npy: gradient's start, MPPI's first candidate
+    settings: Sequence[str] | None = None  # planner key=value
+    out: Path = Path("plan.npy")
+    subgoal: int = 1  # 1-based
+    horizon: int = 16
+    subchunk: int = 8
+    seed: int = 0
+    objective: str | None = None
+    json_out: bool = False
+
+
+def run_plan(req: PlanRequest) -> dict[str, Any]:
+    """Check every input of ``req``, plan one chunk, write it atomically to ``req.out`` and print
+    (or, with ``json_out``, print as JSON) the report it returns."""
     import torch
 
     from swmctl.model.commands import resolve_checkpoint
@@ -60,55 +79,59 @@ def run_plan(model: Path | None, task: str | None, image: Path | None, planner: 
     from swmctl.planning.spec import check_objective
     from swmctl.planning.value import ValueFunction
 
-    if task is None or image is None:
+    model = req.model  # resolved below (the shipped default); the rest is read from req
+    if req.task is None or req.image is None:
         raise SwmctlError("usage: swmctl plan --task TASK --image IMG.png [--model RUN_DIR] [--planner mppi|gradient]")
-    check_chunk_options(horizon, subchunk)
-    check_objective(objective)
-    validate.count("--subgoal", subgoal)
-    validate.seed("--seed", seed)
-    check_out_file(out, ".npy", b"\x93NUMPY")
-    img = load_image(image)
-    prop = load_actions(proposal)
-    overrides = parse_settings(settings)
+    check_chunk_options(req.horizon, req.subchunk)
+    check_objective(req.objective)
+    validate.count("--subgoal", req.subgoal)
+    validate.seed("--seed", req.seed)
+    check_out_file(req.out, ".npy", b"\x93NUMPY")
+    img = load_image(req.image)
+    prop = load_actions(req.proposal)
+    overrides = parse_settings(req.settings)
     if model is None:
-        model = shipped_default("world model", default_world_model(world_of_task(task)))
+        model = shipped_default("world model", default_world_model(world_of_task(req.task)))
     ckpt = resolve_checkpoint(model)
     m = SemanticWorldModel.load(ckpt)
     m.network.eval()
     for p in m.network.parameters():
         p.requires_grad_(False)
-    spec = load_task_spec(m.world, task)
-    if not 1 <= subgoal <= len(spec.subgoals):
-        raise SwmctlError(f"--subgoal must be in 1..{len(spec.subgoals)} for {task}")
-    if prop is not None and prop.shape != (horizon, m.action_stats.dim):
-        raise SwmctlError(f"--proposal must have shape ({horizon}, {m.action_stats.dim}), got {prop.shape}")
-    check_action_bounds(prop, m.action_stats.low, m.action_stats.high, proposal)
+    spec = load_task_spec(m.world, req.task)
+    if not 1 <= req.subgoal <= len(spec.subgoals):
+        raise SwmctlError(f"--subgoal must be in 1..{len(spec.subgoals)} for {req.task}")
+    if prop is not None and prop.shape != (req.horizon, m.action_stats.dim):
+        raise SwmctlError(f"--proposal must have shape ({req.horizon}, {m.action_stats.dim}), got {prop.shape}")
+    check_action_bounds(prop, m.action_stats.low, m.action_stats.high, req.proposal)
     apply_threads()
-    pl = get_planner(planner, **planner_settings(planner, m.world, overrides))
-    goal = spec.subgoals[subgoal - 1]
-    value = ValueFunction(m, img, goal, horizon, subchunk, objective=objective)
-    result = pl.plan(value, prop, torch.Generator().manual_seed(seed))
-    with atomic_path(out, suffix=".partial.npy") as tmp:
+    pl = get_planner(req.planner, **planner_settings(req.planner, m.world, overrides))
+    goal = spec.subgoals[req.subgoal - 1]
+    value = ValueFunction(m, img, goal, req.horizon, req.subchunk, objective=req.objective)
+    result = pl.plan(value, prop, torch.Generator().manual_seed(req.seed))
+    with atomic_path(req.out, suffix=".partial.npy") as tmp:
         np.save(tmp, result.actions)
     with torch.no_grad():
         p_after = value.desired_probs(torch.from_numpy(result.actions)[None])[0, -1].numpy()
-    report = {"task": task, "subgoal": goal.name, "planner": planner, "settings": pl.__dict__, "objective": value.objective,
+    report = {"task": req.task, "subgoal": goal.name, "planner": req.planner, "settings": pl.__dict__,
+              "objective": value.objective,
               "value_before": result.value_before, "value_after": result.value, "value_max": value.max_value,
-              "model_calls": result.model_calls, "seconds": round(result.seconds, 4), "actions_file": str(out),
+              "model_calls": result.model_calls, "seconds": round(result.seconds, 4), "actions_file": str(req.out),
               "actions": result.actions.tolist(),
               "p_desired_after_plan": {q: float(p) for q, p in zip(goal.questions, p_after)}}
-    if json_out:
+    if req.json_out:
         print(json.dumps(report))
-        return
+        return report
     console.print(spec.describe(), highlight=False)
     np.set_printoptions(precision=4, suppress=True)
     console.print(f"planned actions ({result.actions.shape[0]} x {result.actions.shape[1]}):\n{result.actions}",
                   highlight=False)
     before = "n/a (no proposal)" if result.value_before is None else f"{result.value_before:.4f}"
     console.print(f"{value.objective} value before {before}, after {result.value:.4f} (max {value.max_value:.2f}); "
-                  f"{result.model_calls} batched model calls in {result.seconds:.3f} s; wrote {out}", highlight=False)
+                  f"{result.model_calls} batched model calls in {result.seconds:.3f} s; wrote {req.out}",
+                  highlight=False)
     for q, p in zip(goal.questions, p_after):
-        console.print(f"  p(desired) after all {horizon} actions = {p:.3f}  {q}", highlight=False)
+        console.print(f"  p(desired) after all {req.horizon} actions = {p:.3f}  {q}", highlight=False)
+    return report
 
 
 AUTO_PLANNER = "auto"
