@@ -194,7 +194,7 @@ def train(
     if kind == "avd":
         from swmctl.avd.commands import run_train_avd
 
-        run_train_avd(data, out, config, max_minutes, max_steps, seed)
+        run_train_avd(data, out, config, max_minutes, max_steps, seed, progress=progress)
         return
     if kind == "policy":
         from swmctl.policies.commands import run_train_policy

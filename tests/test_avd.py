@@ -187,6 +187,30 @@ def test_bad_inputs_are_one_line_errors(tmp_path):
         assert "\n" not in str(e.value)
 
 
+def test_train_command_checks_its_budget_and_run_folder_and_resumes_its_own(store, tmp_path):
+    import json
+
+    import yaml
+
+    from swmctl.avd.commands import run_train_avd
+    from swmctl.utils.lock import FolderLock
+
+    with pytest.raises(SwmctlError, match="--seed"):
+        run_train_avd([store], tmp_path / "o", seed=-1)
+    idql_run = tmp_path / "idql"
+    (idql_run / "last").mkdir(parents=True)
+    (idql_run / "last" / "config.json").write_text(json.dumps({"format": "swmctl-idql"}))
+    with pytest.raises(SwmctlError, match="holds an IDQL run"):
+        run_train_avd([store], idql_run)
+    config = tmp_path / "avd.yaml"
+    config.write_text(yaml.safe_dump({**TINY_RUN, "max_steps": 2, "eval_every": 2}))
+    out = tmp_path / "run"
+    assert run_train_avd([store], out, config, progress=False)["step"] == 2
+    assert run_train_avd([store], out, config, max_steps=3, progress=False)["step"] == 3
+    with FolderLock(out), pytest.raises(SwmctlError, match="is in use by"):
+        run_train_avd([store], out, config, max_steps=4, progress=False)
+
+
 def test_cli_errors_exit_2(tmp_path, monkeypatch, capsys):
     from swmctl.cli import main
 

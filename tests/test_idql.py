@@ -228,6 +228,29 @@ def test_input_errors_are_one_line(store, tmp_path):
         assert "\n" not in str(e.value)
 
 
+def test_train_command_checks_its_budget_and_run_folder_and_holds_the_folders_lock(store, tmp_path):
+    import yaml
+
+    from swmctl.utils.lock import FolderLock
+
+    for kwargs, msg in (({"seed": -3}, "--seed"), ({"max_minutes": -1.0}, "--max-minutes"),
+                        ({"max_steps": 0}, "--max-steps")):
+        with pytest.raises(SwmctlError, match=msg):
+            run_train_idql([store], TASK, tmp_path / "o", **kwargs)
+    policy_run = tmp_path / "policy"
+    (policy_run / "last").mkdir(parents=True)
+    (policy_run / "last" / "config.json").write_text(json.dumps({"format": "swmctl-diffusion-policy"}))
+    with pytest.raises(SwmctlError, match="holds a policy run"):
+        run_train_idql([store], TASK, policy_run)
+    config = tmp_path / "idql.yaml"
+    config.write_text(yaml.safe_dump({**TINY_IDQL, "max_steps": 2}))
+    out = tmp_path / "run"
+    assert run_train_idql([store], TASK, out, config, progress=False)["step"] == 2
+    assert run_train_idql([store], TASK, out, config, max_steps=3, progress=False)["step"] == 3  # its own kind resumes
+    with FolderLock(out), pytest.raises(SwmctlError, match="is in use by"):
+        run_train_idql([store], TASK, out, config, max_steps=4, progress=False)  # a second trainer on one folder
+
+
 def test_q_ranking_benchmark(store, tmp_path, capsys):
     import json
     import sys

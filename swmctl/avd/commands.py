@@ -11,13 +11,20 @@ from rich.console import Console
 def run_train_avd(data: Sequence[str | os.PathLike] | None, out: str | os.PathLike | None,
                   config: str | os.PathLike | None = None, max_minutes: float | None = None,
                   max_steps: int | None = None, seed: int | None = None, progress: bool = True) -> dict[str, Any]:
+    """Train (or resume) the AVD baseline on every (frame, chunk, frame after) of ``data``; one summary line."""
     from swmctl.avd.config import AVDTrainConfig
     from swmctl.avd.train import train_avd
+    from swmctl.model.commands import check_budget_options
     from swmctl.policies.commands import check_train_args
+    from swmctl.utils.lock import FolderLock
+    from swmctl.utils.outdirs import check_out_folder
 
     dirs = check_train_args("avd", data, None, out, needs_task=False)
+    check_budget_options(max_minutes, max_steps, seed)
     cfg = AVDTrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
-    s = train_avd(dirs, out, cfg, progress=progress)
+    check_out_folder(out, "AVD run")
+    with FolderLock(out):  # one trainer per run folder
+        s = train_avd(dirs, out, cfg, progress=progress)
     r = s["last_record"]
     state = "stopped (resume by re-running)" if s["interrupted"] else "trained"
     Console().print(f"{state} AVD to step {s['step']} in {s['elapsed_s']:.0f} s on {s['pairs']} pairs; held-out loss "

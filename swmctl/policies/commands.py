@@ -59,11 +59,17 @@ def run_train_idql(data: Sequence[str | os.PathLike] | None, task: str | None, o
                    config: str | os.PathLike | None = None, max_minutes: float | None = None,
                    max_steps: int | None = None, seed: int | None = None, progress: bool = True) -> dict[str, Any]:
     """Train (or resume) the IDQL baseline of ``task`` on every episode of ``data``; one summary line."""
+    from swmctl.model.commands import check_budget_options
     from swmctl.policies.idql_train import IDQLTrainConfig, train_idql
+    from swmctl.utils.lock import FolderLock
+    from swmctl.utils.outdirs import check_out_folder
 
     dirs = check_train_args("idql", data, task, out)
+    check_budget_options(max_minutes, max_steps, seed)
     cfg = IDQLTrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
-    s = train_idql(dirs, str(task), out, cfg, progress=progress)
+    check_out_folder(out, "IDQL run")
+    with FolderLock(out):  # one trainer per run folder: a second one would interleave its checkpoints
+        s = train_idql(dirs, str(task), out, cfg, progress=progress)
     r = s["last_record"]
 
     def fmt(k: str) -> str:

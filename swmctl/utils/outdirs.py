@@ -8,6 +8,7 @@ collection written into a run folder, a SAQA set into a collection); it may resu
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -38,12 +39,30 @@ def folder_kinds(path: str | os.PathLike) -> dict[str, str]:
     if "collection" not in found and any(p.glob("shard_*.hdf5")):
         found["collection"] = next(iter(sorted(p.glob("shard_*.hdf5")))).name
     if "world-model run" not in found and "policy run" not in found and (p / "last").is_dir():
-        found["policy run" if (p / "last" / "trainer_state.pt").is_file() else "world-model run"] = "last/"
+        kind = RUN_FORMATS.get(_checkpoint_format(p / "last" / "config.json"))
+        if kind is None:
+            kind = "policy run" if (p / "last" / "trainer_state.pt").is_file() else "world-model run"
+        found[kind] = "last/"
     return found
 
 
+# the ``format`` of a run's last/config.json -> its kind: the three trainers that keep their resume
+# state inside last/ write the same files, so the checkpoint's own format tells them apart
+RUN_FORMATS: dict[str, str] = {"swmctl-diffusion-policy": "policy run", "swmctl-idql": "IDQL run",
+                               "swmctl-avd": "AVD run"}
+
+
+def _checkpoint_format(config: Path) -> str | None:
+    """The ``format`` field of a checkpoint's config.json (None: absent or unreadable)."""
+    try:
+        meta = json.loads(config.read_text())
+    except (OSError, ValueError):
+        return None
+    return meta.get("format") if isinstance(meta, dict) else None
+
+
 def _a(noun: str) -> str:
-    return f"{'an' if noun[0] in 'aeiou' else 'a'} {noun}"
+    return f"{'an' if noun[0].lower() in 'aeiou' else 'a'} {noun}"
 
 
 def _check_parents(p: Path, option: str) -> None:
