@@ -226,3 +226,20 @@ def test_cli_errors_exit_2(tmp_path, monkeypatch, capsys):
         assert e.value.code == 2
         out = capsys.readouterr()
         assert msg in " ".join((out.out + out.err).split())
+
+
+def test_avd_cost_benchmark_times_each_variant_side_by_side(capsys):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "avd_cost.py"
+    spec = importlib.util.spec_from_file_location("avd_cost", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.main(["--variants", "8,8,16:1", "8,8,16:2", "--repeats", "1", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert [r["ddim_steps"] for r in rows] == [1, 2] and rows[0]["ratio_to_first"] == 1.0
+    assert rows[0]["parameters"] == rows[1]["parameters"]  # the step count changes the compute, not the network
+    assert all(r["s_per_plan"] == pytest.approx(11 * r["s_per_iteration"], rel=1e-2) for r in rows)
+    assert bench.main(["--variants", "8,8:x"]) == 2 and "bad variant" in capsys.readouterr().err
