@@ -182,29 +182,12 @@ def train(
 
     Multi-GPU: accelerate launch -m swmctl train ...; CPU processes: torchrun --nproc_per_node 2 -m swmctl train ...
     """
-    from swmctl.model import commands
+    from swmctl.training import TrainRequest, run_training
 
-    if kind not in ("swm", "policy", "idql", "avd"):
-        raise SwmctlError(f"--kind must be swm, policy, idql or avd, got {kind!r}")
-    if kind == "idql":
-        from swmctl.policies.commands import run_train_idql
-
-        run_train_idql(data, task, out, config, max_minutes, max_steps, seed, progress=progress)
-        return
-    if kind == "avd":
-        from swmctl.avd.commands import run_train_avd
-
-        run_train_avd(data, out, config, max_minutes, max_steps, seed, progress=progress)
-        return
-    if kind == "policy":
-        from swmctl.policies.commands import run_train_policy
-
-        run_train_policy(data, task, out, config, max_minutes, max_steps, seed, progress=progress, resume=True)
-        return
-    if eval_only:
-        commands.run_eval_only(model, saqa, json_out)
-        return
-    commands.run_train(saqa, out, config, base_model, lora, max_minutes, max_steps, seed, init_from)
+    run_training(TrainRequest(kind=kind, saqa=saqa, data=data, task=task, out=out, config=config,
+                              max_minutes=max_minutes, max_steps=max_steps, seed=seed, base_model=base_model,
+                              lora=lora, init_from=init_from, eval_only=eval_only, model=model,
+                              json_out=json_out, progress=progress))
 
 
 @app.command()

@@ -49,3 +49,20 @@ def test_unknown_option_is_a_usage_error_not_a_traceback():
     assert r.returncode == 2
     out = r.stdout + r.stderr
     assert "No such option" in out and "Traceback" not in out
+
+
+def test_train_request_routes_to_the_trainer_of_its_kind(monkeypatch, tmp_path):
+    from swmctl.errors import SwmctlError
+    from swmctl.policies import commands as policy_commands
+    from swmctl.training import TrainRequest, run_training
+
+    seen = {}
+    monkeypatch.setattr(policy_commands, "run_train_idql", lambda *a, **k: seen.update(idql=(a, k)) or "idql")
+    req = TrainRequest(kind="idql", data=[tmp_path], task="push_red_moon_to_blue_cube", out=tmp_path / "o",
+                       max_steps=5, seed=1, progress=False)
+    assert run_training(req) == "idql"
+    args, kwargs = seen["idql"]
+    assert args[:3] == ([tmp_path], "push_red_moon_to_blue_cube", tmp_path / "o")
+    assert kwargs == {"max_minutes": None, "max_steps": 5, "seed": 1, "progress": False}
+    with pytest.raises(SwmctlError, match="--kind must be swm, policy, idql or avd"):
+        run_training(TrainRequest(kind="vae"))
