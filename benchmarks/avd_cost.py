@@ -34,22 +34,6 @@ def parse_variant(text: str) -> tuple[tuple[int, ...], int]:
         raise SwmctlError(f"bad variant {text!r}: use CHANNELS:STEPS, e.g. 32,32,64:4") from None
 
 
-def build_avd(world: str, channels: tuple[int, ...], steps: int) -> Any:
-    import torch
-
-    from swmctl.avd.config import IMAGE_SIZES, AVDConfig
-    from swmctl.avd.model import AVDModel
-    from swmctl.policies.config import world_spec
-
-    spec = world_spec(world)
-    cfg = AVDConfig(world=world, source_image_size=spec.source_image_size, image_size=IMAGE_SIZES[world],
-                    action_dim=spec.action_dim, action_low=spec.action_low, action_high=spec.action_high,
-                    chunk=16, channels=channels, num_inference_steps=steps)
-    cfg.check()
-    torch.manual_seed(0)
-    return AVDModel.build(cfg)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--world", default="langtable", choices=("langtable", "ogbench"))
@@ -66,7 +50,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         from swmctl.model.commands import resolve_checkpoint
         from swmctl.model.swm import SemanticWorldModel
-        from swmctl.planning.bench import frame_of
+        from swmctl.planning.bench import default_avd, frame_of
         from swmctl.planning.spec import load_task_spec
         from swmctl.pretrained import default_world_model
 
@@ -79,7 +63,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         questions = load_task_spec(args.world, task).subgoals[-1].questions
         frame = frame_of(args.world, task)
         variants = [parse_variant(v) for v in args.variants]
-        avds = [build_avd(args.world, c, s) for c, s in variants]
+        avds = [default_avd(args.world, 16, channels=c, num_inference_steps=s) for c, s in variants]
         actions = torch.zeros(SAMPLES, 16, len(model.action_stats.low))
 
         def iteration(avd: Any) -> float:

@@ -55,24 +55,51 @@ def store(tmp_path_factory):
     return write_store(root, [synthetic_episode(s, 8 + s % 3) for s in range(10)])
 
 
-def test_oracle_noise_model_gives_back_the_frame():
-    model = tiny_avd()
-    frame = np.random.default_rng(0).integers(0, 256, (1, 48, 80, 3), dtype=np.uint8)
+@pytest.mark.parametrize("target", ["residual", "frame"])
+def test_oracle_noise_model_gives_back_the_frame(target):
+    torch.manual_seed(0)
+    model = AVDModel.build(AVDConfig.from_dict({**AVDConfig().to_dict(), **TINY_AVD, "target": target}))
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 256, (1, 48, 80, 3), dtype=np.uint8)
+    context = to_unit(torch.from_numpy(rng.integers(0, 256, (1, 48, 80, 3), dtype=np.uint8)))
     x0 = to_unit(torch.from_numpy(frame))
+    d0 = model.to_target(context, x0)  # what is diffused: the change from the context, or the frame
+    assert torch.equal(d0, (x0 - context) / 2 if target == "residual" else x0)
     abar = model.inference_scheduler.alphas_cumprod
 
-    def oracle(x, t):  # the true noise of x around x0 at step t
-        return (x - abar[t].sqrt() * x0) / (1 - abar[t]).sqrt()
+    def oracle(x, t):  # the true noise of x around d0 at step t
+        return (x - abar[t].sqrt() * d0) / (1 - abar[t]).sqrt()
 
-    out = model.denoise(x0, torch.zeros(1, 4, 2), torch.Generator().manual_seed(1), eps_model=oracle)
+    out = model.denoise(context, torch.zeros(1, 4, 2), torch.Generator().manual_seed(1), eps_model=oracle)
     torch.testing.assert_close(out, x0, atol=1e-4, rtol=0)
     np.testing.assert_array_equal(to_uint8(out), frame)
     # one training-scheduler step with the true noise predicts x0 at every noise level
     eps = torch.randn(x0.shape, generator=torch.Generator().manual_seed(2))
     for t in (0, 10, 50, 99):
-        xt = model.train_scheduler.add_noise(x0, eps, torch.tensor([t]))
+        xt = model.train_scheduler.add_noise(d0, eps, torch.tensor([t]))
         pred = model.train_scheduler.step(eps, t, xt).pred_original_sample
-        torch.testing.assert_close(pred, x0, atol=2e-3, rtol=0)
+        torch.testing.assert_close(model.from_target(context, pred), x0, atol=4e-3, rtol=0)
+
+
+def test_residual_model_that_predicts_no_change_copies_the_frame_and_v1_checkpoints_load_as_frame(tmp_path):
+    import json
+
+    model = tiny_avd()
+    assert model.config.target == "residual"
+    context = to_unit(torch.from_numpy(np.random.default_rng(3).integers(0, 256, (2, 48, 80, 3), dtype=np.uint8)))
+    abar = model.inference_scheduler.alphas_cumprod
+    out = model.denoise(context, torch.zeros(2, 4, 2), torch.Generator().manual_seed(0),
+                        eps_model=lambda x, t: x / (1 - abar[t]).sqrt())  # the noise around a zero change
+    torch.testing.assert_close(out, context, atol=1e-4, rtol=0)
+    model.save(tmp_path / "m")
+    meta = json.loads((tmp_path / "m" / "config.json").read_text())
+    assert meta["version"] == 2 and meta["target"] == "residual"
+    del meta["target"]
+    meta["version"] = 1  # a checkpoint written before the field existed diffused the frame itself
+    (tmp_path / "m" / "config.json").write_text(json.dumps(meta))
+    assert AVDModel.load(tmp_path / "m").config.target == "frame"
+    with pytest.raises(SwmctlError, match="target must be one of"):
+        AVDConfig.from_dict({**AVDConfig().to_dict(), "target": "flow"}).check()
 
 
 def test_save_load_gives_identical_predictions(tmp_path):

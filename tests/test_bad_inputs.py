@@ -307,6 +307,19 @@ def test_outputs_never_go_into_another_tools_folder(fx, tmp_path, capfd):
                           match="is a file, not a folder", also=tmp_path)
 
 
+@pytest.mark.parametrize("meta, kind", [
+    ({"format": "swmctl-idql"}, "IDQL run"), ({"format": "swmctl-avd"}, "AVD run"),
+    ({"format": ["swmctl-idql"]}, "world-model run"), ({"format": 3}, "world-model run"),
+    (["not", "a", "mapping"], "world-model run"), ("{torn", "world-model run")])
+def test_a_run_folders_kind_comes_from_its_checkpoint_format(tmp_path, meta, kind):
+    from swmctl.utils.outdirs import folder_kinds
+
+    (tmp_path / "last").mkdir()
+    text = meta if isinstance(meta, str) else json.dumps(meta)
+    (tmp_path / "last" / "config.json").write_text(text)
+    assert folder_kinds(tmp_path) == {kind: "last/"}
+
+
 def test_shards_without_a_manifest_are_never_deleted(fx, tmp_path, capfd):
     c = corrupt_copy(fx, "play", tmp_path)
     (c / "manifest.json").unlink()

@@ -14,16 +14,10 @@ def run_train_avd(data: Sequence[str | os.PathLike] | None, out: str | os.PathLi
     """Train (or resume) the AVD baseline on every (frame, chunk, frame after) of ``data``; one summary line."""
     from swmctl.avd.config import AVDTrainConfig
     from swmctl.avd.train import train_avd
-    from swmctl.model.commands import check_budget_options
-    from swmctl.policies.commands import check_train_args
-    from swmctl.utils.lock import FolderLock
-    from swmctl.utils.outdirs import check_out_folder
+    from swmctl.policies.commands import locked_train_run
 
-    dirs = check_train_args("avd", data, None, out, needs_task=False)
-    check_budget_options(max_minutes, max_steps, seed)
-    cfg = AVDTrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
-    check_out_folder(out, "AVD run")
-    with FolderLock(out):  # one trainer per run folder
+    with locked_train_run("avd", "AVD run", AVDTrainConfig, data, None, out, config, max_minutes, max_steps, seed,
+                          needs_task=False) as (dirs, cfg):
         s = train_avd(dirs, out, cfg, progress=progress)
     r = s["last_record"]
     state = "stopped (resume by re-running)" if s["interrupted"] else "trained"

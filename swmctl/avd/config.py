@@ -12,6 +12,7 @@ from swmctl.utils.io import read_yaml_mapping
 
 # Low resolutions that train on a CPU; both sides divisible by 4 for the U-Net's two downsamplings.
 IMAGE_SIZES: dict[str, tuple[int, int]] = {"langtable": (48, 80), "ogbench": (56, 56)}
+TARGETS = ("residual", "frame")
 
 
 def _check_keys(cls: type, data: Mapping[str, Any], what: str) -> None:
@@ -40,8 +41,14 @@ class AVDConfig:
     num_train_timesteps: int = 100
     num_inference_steps: int = 4  # DDIM steps per prediction: MPPI predicts 16 x 11 frames per chunk
     beta_schedule: str = "squaredcos_cap_v2"
+    # what is diffused: "residual" = (frame t+chunk - frame t) / 2, added back to frame t after
+    # sampling, so a model that has learnt nothing yet predicts "no change" rather than noise
+    # (most pixels do not move in a chunk); "frame" = the future frame itself (version-1 checkpoints)
+    target: str = "residual"
 
     def check(self) -> None:
+        if self.target not in TARGETS:
+            raise SwmctlError(f"target must be one of {', '.join(TARGETS)}, got {self.target!r}")
         if self.chunk < 1 or self.action_dim < 1 or self.blocks < 1 or not self.channels:
             raise SwmctlError("chunk, action_dim, blocks and channels must be >= 1")
         for c in self.channels:

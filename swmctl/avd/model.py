@@ -1,7 +1,8 @@
 """``AVDModel``: predicts the camera frame after a chunk of actions from the current frame.
 
 Training is DDPM epsilon prediction (diffusers' DDPMScheduler, squared-cosine betas) on frames
-scaled to [-1, 1] at a low resolution; prediction is deterministic DDIM (eta = 0) with a few
+scaled to [-1, 1] at a low resolution, of the change from the current frame (``target:
+residual``, the default) or of the future frame itself (``target: frame``); prediction is deterministic DDIM (eta = 0) with a few
 steps from noise drawn from the caller's generator, so a seeded prediction is reproducible.
 Actions are scaled from the world's bounds to [-1, 1]. The checkpoint folder holds
 ``config.json`` (format ``swmctl-avd``), ``model.safetensors`` and a model card.
@@ -28,7 +29,7 @@ from swmctl.policies.diffusion import ddim_sample, make_inference_scheduler, mak
 from swmctl.utils.io import atomic_dir
 
 FORMAT_NAME = "swmctl-avd"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the ``target`` field; version-1 checkpoints diffused the frame itself
 CONFIG = "config.json"
 WEIGHTS = "model.safetensors"
 CARD = "README.md"
@@ -86,13 +87,24 @@ class AVDModel:
         if not torch.isfinite(actions).all():
             raise SwmctlError("actions contain NaN or infinite values")
 
+    # -- what is diffused ----------------------------------------------------------------------------
+    def to_target(self, context: torch.Tensor, frame: torch.Tensor) -> torch.Tensor:
+        """The diffused quantity for a future ``frame`` given ``context`` (both in [-1, 1])."""
+        return (frame - context) / 2 if self.config.target == "residual" else frame
+
+    def from_target(self, context: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """The future frame in [-1, 1] from a sampled diffused quantity ``x``."""
+        return (context + 2 * x if self.config.target == "residual" else x).clamp(-1, 1)
+
     # -- training ----------------------------------------------------------------------------------
     def loss(self, context: torch.Tensor, target: torch.Tensor, actions: torch.Tensor,
              generator: torch.Generator | None) -> torch.Tensor:
-        """Epsilon MSE; ``context``/``target`` (B, 3, h, w) in [-1, 1], ``actions`` normalised (B, chunk, A)."""
-        noise = torch.randn(target.shape, generator=generator).to(target.device)
-        t = torch.randint(0, self.config.num_train_timesteps, (len(target),), generator=generator).to(target.device)
-        noisy = self.train_scheduler.add_noise(target, noise, t)
+        """Epsilon MSE; ``context``/``target`` (B, 3, h, w) in [-1, 1] (the future frame), ``actions``
+        normalised (B, chunk, A)."""
+        x0 = self.to_target(context, target)
+        noise = torch.randn(x0.shape, generator=generator).to(x0.device)
+        t = torch.randint(0, self.config.num_train_timesteps, (len(x0),), generator=generator).to(x0.device)
+        noisy = self.train_scheduler.add_noise(x0, noise, t)
         return F.mse_loss(self.network(noisy, t, context, actions), noise)
 
     # -- prediction --------------------------------------------------------------------------------
@@ -100,14 +112,15 @@ class AVDModel:
     def denoise(self, context: torch.Tensor, actions: torch.Tensor, generator: torch.Generator | None,
                 eps_model: EpsModel | None = None) -> torch.Tensor:
         """DDIM from noise to the predicted frames (N, 3, h, w) in [-1, 1]; ``eps_model(x, t)``
-        replaces the network (tests pass an oracle)."""
+        replaces the network (tests pass an oracle; it predicts the noise of the diffused quantity,
+        see :meth:`to_target`)."""
         self.network.eval()
         if eps_model is None:
             def eps_model(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
                 return self.network(x, t, context, actions)
         h, w = self.config.image_size
         x = torch.randn((len(actions), 3, h, w), generator=generator).to(self.device)
-        return ddim_sample(eps_model, x, self.inference_scheduler).clamp(-1, 1)
+        return self.from_target(context, ddim_sample(eps_model, x, self.inference_scheduler).clamp(-1, 1))
 
     @torch.no_grad()
     def predict_unit(self, frame: np.ndarray, actions: torch.Tensor | np.ndarray,
@@ -155,7 +168,9 @@ class AVDModel:
             raise SwmctlError(f"cannot read {path / CONFIG}: {e}") from None
         if meta.pop("format", None) != FORMAT_NAME:
             raise SwmctlError(f"{path / CONFIG} is not an AVD config")
-        meta.pop("version", None)
+        version = meta.pop("version", 1)
+        if not isinstance(version, int) or version < 2:
+            meta.setdefault("target", "frame")
         model = cls.build(AVDConfig.from_dict(meta))
         try:
             model.network.load_state_dict(load_file(str(path / WEIGHTS)), strict=True)
@@ -181,7 +196,8 @@ def model_card(model: AVDModel, info: Mapping[str, Any]) -> str:
              f"from the current frame, at {c.image_size[0]}x{c.image_size[1]} (upsampled for the world model)",
              f"- pixel U-Net {list(c.channels)}, {c.blocks} residual blocks per level, no attention, actions and the "
              f"diffusion step through adaptive GroupNorm; {model.num_parameters() / 1e6:.2f} M parameters",
-             f"- diffusion: DDPM {c.num_train_timesteps} steps ({c.beta_schedule}, epsilon), DDIM "
+             f"- diffusion of the {'change from the current frame' if c.target == 'residual' else 'future frame'}: "
+             f"DDPM {c.num_train_timesteps} steps ({c.beta_schedule}, epsilon), DDIM "
              f"{c.num_inference_steps} steps to predict",
              "- load: `swmctl.avd.model.AVDModel.load(path)`; `predict(frame, actions, generator, camera_size=True)`"]
     lines += [f"- {k}: {v}" for k, v in info.items()]

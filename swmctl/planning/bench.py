@@ -22,8 +22,9 @@ from swmctl.errors import SwmctlError
 PAPER_GPU_S = {"mppi": 4.48, "gradient": 1.56, "avd": 676.0}  # their GPU, PaliGemma 3B, seconds per chunk
 
 
-def default_avd(world: str, horizon: int) -> Any:
-    """An untrained AVD model of the default size for ``world`` (same compute as a trained one)."""
+def default_avd(world: str, horizon: int, **overrides: Any) -> Any:
+    """An untrained AVD model of the default size for ``world`` (same compute as a trained one);
+    ``overrides`` are :class:`AVDConfig` fields (``channels``, ``num_inference_steps``, ...)."""
     from swmctl.avd.config import IMAGE_SIZES, AVDConfig
     from swmctl.avd.model import AVDModel
     from swmctl.policies.config import world_spec
@@ -32,7 +33,8 @@ def default_avd(world: str, horizon: int) -> Any:
     torch.manual_seed(0)
     return AVDModel.build(AVDConfig(world=world, source_image_size=spec.source_image_size,
                                     image_size=IMAGE_SIZES[world], action_dim=spec.action_dim,
-                                    action_low=spec.action_low, action_high=spec.action_high, chunk=horizon))
+                                    action_low=spec.action_low, action_high=spec.action_high, chunk=horizon,
+                                    **overrides))
 
 
 def default_model(world: str, task: str) -> Any:

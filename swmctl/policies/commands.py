@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 from rich.console import Console
 
@@ -27,6 +28,28 @@ def check_train_args(kind: str, data: Sequence[str | os.PathLike] | str | os.Pat
     return dirs
 
 
+@contextmanager
+def locked_train_run(kind: str, run_kind: str, config_type: Any,
+                     data: Sequence[str | os.PathLike] | str | os.PathLike | None, task: str | None,
+                     out: str | os.PathLike | None, config: str | os.PathLike | None, max_minutes: float | None,
+                     max_steps: int | None, seed: int | None, needs_task: bool = True) -> Iterator[tuple[list, Any]]:
+    """What every ``swmctl train --kind KIND`` (policy, idql, avd) does before training: one-line
+    checks of the arguments and budget, the run's config (``config_type.from_yaml`` of the YAML with
+    the command-line overrides), a check that ``out`` holds no other kind of output (``run_kind``),
+    and the run folder locked for the trainer (a second trainer in it would interleave checkpoints).
+    Yields (collection folders, config)."""
+    from swmctl.model.commands import check_budget_options
+    from swmctl.utils.lock import FolderLock
+    from swmctl.utils.outdirs import check_out_folder
+
+    dirs = check_train_args(kind, data, task, out, needs_task=needs_task)
+    check_budget_options(max_minutes, max_steps, seed)
+    cfg = config_type.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
+    check_out_folder(out, run_kind)
+    with FolderLock(out):  # type: ignore[arg-type]
+        yield dirs, cfg
+
+
 def run_train_policy(data: Sequence[str | os.PathLike] | str | os.PathLike | None, task: str | None,
                      out: str | os.PathLike | None, config: str | os.PathLike | None = None,
                      max_minutes: float | None = None, max_steps: int | None = None, seed: int | None = None,
@@ -35,17 +58,11 @@ def run_train_policy(data: Sequence[str | os.PathLike] | str | os.PathLike | Non
     into the run folder ``out``; ``config`` is a YAML file of :class:`PolicyTrainConfig` options,
     and the other options override it when not None. Prints one summary line; returns the
     summary dict of :func:`swmctl.policies.train.train_policy`."""
-    from swmctl.model.commands import check_budget_options
     from swmctl.policies.config import PolicyTrainConfig
-    from swmctl.utils.lock import FolderLock
-    from swmctl.utils.outdirs import check_out_folder
     from swmctl.policies.train import train_policy
 
-    dirs = check_train_args("policy", data, task, out)
-    check_budget_options(max_minutes, max_steps, seed)
-    cfg = PolicyTrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
-    check_out_folder(out, "policy run")
-    with FolderLock(out):
+    with locked_train_run("policy", "policy run", PolicyTrainConfig, data, task, out, config, max_minutes,
+                          max_steps, seed) as (dirs, cfg):
         summary = train_policy(dirs, task, out, cfg, progress=progress, resume=resume)
     best = summary["best_val_loss"]
     state = "stopped (resume by re-running)" if summary["interrupted"] else "trained"
@@ -59,16 +76,10 @@ def run_train_idql(data: Sequence[str | os.PathLike] | None, task: str | None, o
                    config: str | os.PathLike | None = None, max_minutes: float | None = None,
                    max_steps: int | None = None, seed: int | None = None, progress: bool = True) -> dict[str, Any]:
     """Train (or resume) the IDQL baseline of ``task`` on every episode of ``data``; one summary line."""
-    from swmctl.model.commands import check_budget_options
     from swmctl.policies.idql_train import IDQLTrainConfig, train_idql
-    from swmctl.utils.lock import FolderLock
-    from swmctl.utils.outdirs import check_out_folder
 
-    dirs = check_train_args("idql", data, task, out)
-    check_budget_options(max_minutes, max_steps, seed)
-    cfg = IDQLTrainConfig.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
-    check_out_folder(out, "IDQL run")
-    with FolderLock(out):  # one trainer per run folder: a second one would interleave its checkpoints
+    with locked_train_run("idql", "IDQL run", IDQLTrainConfig, data, task, out, config, max_minutes,
+                          max_steps, seed) as (dirs, cfg):
         s = train_idql(dirs, str(task), out, cfg, progress=progress)
     r = s["last_record"]
 

@@ -53,12 +53,13 @@ RUN_FORMATS: dict[str, str] = {"swmctl-diffusion-policy": "policy run", "swmctl-
 
 
 def _checkpoint_format(config: Path) -> str | None:
-    """The ``format`` field of a checkpoint's config.json (None: absent or unreadable)."""
+    """The ``format`` field of a checkpoint's config.json (None: absent, unreadable or not a string)."""
     try:
         meta = json.loads(config.read_text())
     except (OSError, ValueError):
         return None
-    return meta.get("format") if isinstance(meta, dict) else None
+    fmt = meta.get("format") if isinstance(meta, dict) else None
+    return fmt if isinstance(fmt, str) else None
 
 
 def _a(noun: str) -> str:
