@@ -13,6 +13,7 @@ from swmctl.data.store import TrajectoryStore
 from swmctl.errors import SwmctlError
 from swmctl.model.batching import resize_frames
 from swmctl.policies.windows import EpisodeKey
+from swmctl.utils.memory import fix_mmap_threshold
 
 
 def all_episodes(data_dirs: Sequence[str]) -> tuple[str, list[EpisodeKey]]:
@@ -57,6 +58,7 @@ class PairData:
 
 
 def load_pairs(keys: Sequence[EpisodeKey], image_size: tuple[int, int], chunk: int) -> PairData:
+    fix_mmap_threshold()  # each episode's full-size frames are freed: keep them off the heap
     frames, actions, ctx, first = [], [], [], []
     sizes: set[tuple[int, int]] = set()
     f_off = a_off = 0

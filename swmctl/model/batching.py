@@ -20,6 +20,7 @@ from swmctl.utils.images import downsample
 from swmctl.model.actions import ActionStats
 from swmctl.model.mentions import ROBOT, object_mentions
 from swmctl.errors import SwmctlError
+from swmctl.utils.memory import fix_mmap_threshold
 
 
 def resize_frames(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -112,6 +113,7 @@ class EpisodeCache:
 
     def __init__(self, ds: SaqaDataset, image_size: tuple[int, int], capacity: int = 4096):
         self.ds, self.image_size, self.capacity = ds, tuple(image_size), capacity
+        fix_mmap_threshold()  # each episode's full-size frames are freed after downsampling: keep them off the heap
         self._cache: OrderedDict[tuple[int, int], dict] = OrderedDict()
 
     def get(self, collection: int, seed: int) -> dict:

@@ -22,6 +22,7 @@ import numpy as np
 from swmctl.data.store import TrajectoryStore
 from swmctl.errors import SwmctlError
 from swmctl.utils.images import downsample
+from swmctl.utils.memory import fix_mmap_threshold
 
 
 def episode_windows(num_actions: int, obs_steps: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -145,6 +146,7 @@ def load_policy_data(keys: Sequence[EpisodeKey], image_size: tuple[int, int], st
                      aux_keys: Sequence[str] = ()) -> PolicyData:
     """Read the episodes into memory, downsampling each frame once; ``aux_keys`` names the
     per-step states kept as auxiliary training targets (``PolicyData.aux``)."""
+    fix_mmap_threshold()  # each episode's full-size frames are freed: keep them off the heap
     frames, states, actions, lengths, aux = [], [], [], [], []
     sizes: set[tuple[int, int]] = set()
     stores: dict[str, TrajectoryStore] = {}
