@@ -55,10 +55,18 @@ def store(tmp_path_factory):
     return write_store(root, [synthetic_episode(s, 8 + s % 3) for s in range(10)])
 
 
+def oracle_output(kind: str, x: torch.Tensor, d0: torch.Tensor, abar: torch.Tensor) -> torch.Tensor:
+    """What a perfect network outputs for the noisy ``x`` of the clean ``d0`` at ``abar``."""
+    eps = (x - abar.sqrt() * d0) / (1 - abar).sqrt()
+    return {"epsilon": eps, "sample": d0, "v_prediction": abar.sqrt() * eps - (1 - abar).sqrt() * d0}[kind]
+
+
 @pytest.mark.parametrize("target", ["residual", "frame"])
-def test_oracle_noise_model_gives_back_the_frame(target):
+@pytest.mark.parametrize("kind", ["v_prediction", "epsilon", "sample"])
+def test_oracle_noise_model_gives_back_the_frame(target, kind):
     torch.manual_seed(0)
-    model = AVDModel.build(AVDConfig.from_dict({**AVDConfig().to_dict(), **TINY_AVD, "target": target}))
+    model = AVDModel.build(AVDConfig.from_dict({**AVDConfig().to_dict(), **TINY_AVD, "target": target,
+                                                "prediction_type": kind}))
     rng = np.random.default_rng(0)
     frame = rng.integers(0, 256, (1, 48, 80, 3), dtype=np.uint8)
     context = to_unit(torch.from_numpy(rng.integers(0, 256, (1, 48, 80, 3), dtype=np.uint8)))
@@ -66,40 +74,58 @@ def test_oracle_noise_model_gives_back_the_frame(target):
     d0 = model.to_target(context, x0)  # what is diffused: the change from the context, or the frame
     assert torch.equal(d0, (x0 - context) / 2 if target == "residual" else x0)
     abar = model.inference_scheduler.alphas_cumprod
-
-    def oracle(x, t):  # the true noise of x around d0 at step t
-        return (x - abar[t].sqrt() * d0) / (1 - abar[t]).sqrt()
-
-    out = model.denoise(context, torch.zeros(1, 4, 2), torch.Generator().manual_seed(1), eps_model=oracle)
+    out = model.denoise(context, torch.zeros(1, 4, 2), torch.Generator().manual_seed(1),
+                        model_fn=lambda x, t: oracle_output(kind, x, d0, abar[t]))
     torch.testing.assert_close(out, x0, atol=1e-4, rtol=0)
     np.testing.assert_array_equal(to_uint8(out), frame)
-    # one training-scheduler step with the true noise predicts x0 at every noise level
+    # one training-scheduler step with the oracle's output predicts x0 at every noise level
     eps = torch.randn(x0.shape, generator=torch.Generator().manual_seed(2))
     for t in (0, 10, 50, 99):
         xt = model.train_scheduler.add_noise(d0, eps, torch.tensor([t]))
-        pred = model.train_scheduler.step(eps, t, xt).pred_original_sample
+        pred = model.train_scheduler.step(oracle_output(kind, xt, d0, abar[t]), t, xt).pred_original_sample
         torch.testing.assert_close(model.from_target(context, pred), x0, atol=4e-3, rtol=0)
+
+
+def test_the_training_loss_is_zero_for_the_oracle_of_each_prediction_type():
+    for kind in ("v_prediction", "epsilon", "sample"):
+        torch.manual_seed(0)
+        model = AVDModel.build(AVDConfig.from_dict({**AVDConfig().to_dict(), **TINY_AVD, "prediction_type": kind}))
+        rng = np.random.default_rng(1)
+        ctx, tgt = (to_unit(torch.from_numpy(rng.integers(0, 256, (3, 48, 80, 3), dtype=np.uint8))) for _ in range(2))
+        d0 = model.to_target(ctx, tgt)
+        seen = {}
+
+        def network(noisy, t, context, actions):  # the oracle, from the same noise the loss drew
+            seen["t"] = t
+            return oracle_output(kind, noisy, d0, model.train_scheduler.alphas_cumprod[t].view(-1, 1, 1, 1))
+
+        model.network.forward = network
+        loss = model.loss(ctx, tgt, torch.zeros(3, 4, 2), torch.Generator().manual_seed(0))
+        assert float(loss) < 1e-8, kind
+        assert 0 <= int(seen["t"].min()) and int(seen["t"].max()) < 100
 
 
 def test_residual_model_that_predicts_no_change_copies_the_frame_and_v1_checkpoints_load_as_frame(tmp_path):
     import json
 
     model = tiny_avd()
-    assert model.config.target == "residual"
+    assert (model.config.target, model.config.prediction_type) == ("residual", "v_prediction")
     context = to_unit(torch.from_numpy(np.random.default_rng(3).integers(0, 256, (2, 48, 80, 3), dtype=np.uint8)))
     abar = model.inference_scheduler.alphas_cumprod
     out = model.denoise(context, torch.zeros(2, 4, 2), torch.Generator().manual_seed(0),
-                        eps_model=lambda x, t: x / (1 - abar[t]).sqrt())  # the noise around a zero change
+                        model_fn=lambda x, t: oracle_output("v_prediction", x, torch.zeros_like(x), abar[t]))
     torch.testing.assert_close(out, context, atol=1e-4, rtol=0)
     model.save(tmp_path / "m")
     meta = json.loads((tmp_path / "m" / "config.json").read_text())
-    assert meta["version"] == 2 and meta["target"] == "residual"
-    del meta["target"]
-    meta["version"] = 1  # a checkpoint written before the field existed diffused the frame itself
+    assert meta["version"] == 2 and meta["target"] == "residual" and meta["prediction_type"] == "v_prediction"
+    del meta["target"], meta["prediction_type"]
+    meta["version"] = 1  # a checkpoint written before the fields existed diffused the frame, epsilon
     (tmp_path / "m" / "config.json").write_text(json.dumps(meta))
-    assert AVDModel.load(tmp_path / "m").config.target == "frame"
-    with pytest.raises(SwmctlError, match="target must be one of"):
-        AVDConfig.from_dict({**AVDConfig().to_dict(), "target": "flow"}).check()
+    back = AVDModel.load(tmp_path / "m").config
+    assert (back.target, back.prediction_type) == ("frame", "epsilon")
+    for bad, match in (({"target": "flow"}, "target must be one of"), ({"prediction_type": "x"}, "prediction_type")):
+        with pytest.raises(SwmctlError, match=match):
+            AVDConfig.from_dict({**AVDConfig().to_dict(), **bad}).check()
 
 
 def test_save_load_gives_identical_predictions(tmp_path):

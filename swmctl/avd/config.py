@@ -13,6 +13,7 @@ from swmctl.utils.io import read_yaml_mapping
 # Low resolutions that train on a CPU; both sides divisible by 4 for the U-Net's two downsamplings.
 IMAGE_SIZES: dict[str, tuple[int, int]] = {"langtable": (48, 80), "ogbench": (56, 56)}
 TARGETS = ("residual", "frame")
+PREDICTION_TYPES = ("v_prediction", "epsilon", "sample")
 
 
 def _check_keys(cls: type, data: Mapping[str, Any], what: str) -> None:
@@ -45,10 +46,18 @@ class AVDConfig:
     # sampling, so a model that has learnt nothing yet predicts "no change" rather than noise
     # (most pixels do not move in a chunk); "frame" = the future frame itself (version-1 checkpoints)
     target: str = "residual"
+    # what the network predicts (diffusers' prediction_type). Not "epsilon": the first of a few
+    # trailing DDIM steps starts at alpha_bar = 2.4e-7 (t = 99, squared cosine), where the frame
+    # implied by a predicted noise is divided by sqrt(alpha_bar) = 5e-4, so any error in it is
+    # clipped garbage; "v_prediction" is well conditioned at every noise level (Salimans & Ho 2022).
+    prediction_type: str = "v_prediction"
 
     def check(self) -> None:
         if self.target not in TARGETS:
             raise SwmctlError(f"target must be one of {', '.join(TARGETS)}, got {self.target!r}")
+        if self.prediction_type not in PREDICTION_TYPES:
+            raise SwmctlError(f"prediction_type must be one of {', '.join(PREDICTION_TYPES)}, "
+                              f"got {self.prediction_type!r}")
         if self.chunk < 1 or self.action_dim < 1 or self.blocks < 1 or not self.channels:
             raise SwmctlError("chunk, action_dim, blocks and channels must be >= 1")
         for c in self.channels:

@@ -1,7 +1,7 @@
 """``AVDModel``: predicts the camera frame after a chunk of actions from the current frame.
 
-Training is DDPM epsilon prediction (diffusers' DDPMScheduler, squared-cosine betas) on frames
-scaled to [-1, 1] at a low resolution, of the change from the current frame (``target:
+Training is DDPM (diffusers' DDPMScheduler, squared-cosine betas, v-prediction by default) on
+frames scaled to [-1, 1] at a low resolution, of the change from the current frame (``target:
 residual``, the default) or of the future frame itself (``target: frame``); prediction is deterministic DDIM (eta = 0) with a few
 steps from noise drawn from the caller's generator, so a seeded prediction is reproducible.
 Actions are scaled from the world's bounds to [-1, 1]. The checkpoint folder holds
@@ -29,12 +29,12 @@ from swmctl.policies.diffusion import ddim_sample, make_inference_scheduler, mak
 from swmctl.utils.io import atomic_dir
 
 FORMAT_NAME = "swmctl-avd"
-FORMAT_VERSION = 2  # 2: the ``target`` field; version-1 checkpoints diffused the frame itself
+FORMAT_VERSION = 2  # 2: ``target`` and ``prediction_type``; version 1 diffused the frame itself, epsilon
 CONFIG = "config.json"
 WEIGHTS = "model.safetensors"
 CARD = "README.md"
 
-EpsModel = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+ModelFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
 def to_unit(frames: torch.Tensor) -> torch.Tensor:
@@ -52,8 +52,8 @@ class AVDModel:
         config.check()
         self.network, self.config, self.info = network, config, dict(info or {})
         # the policy's scheduler factories read only the step counts and the beta schedule
-        self.train_scheduler = make_train_scheduler(config)  # type: ignore[arg-type]
-        self.inference_scheduler = make_inference_scheduler(config)  # type: ignore[arg-type]
+        self.train_scheduler = make_train_scheduler(config, config.prediction_type)  # type: ignore[arg-type]
+        self.inference_scheduler = make_inference_scheduler(config, config.prediction_type)  # type: ignore[arg-type]
 
     @classmethod
     def build(cls, config: AVDConfig) -> "AVDModel":
@@ -99,28 +99,30 @@ class AVDModel:
     # -- training ----------------------------------------------------------------------------------
     def loss(self, context: torch.Tensor, target: torch.Tensor, actions: torch.Tensor,
              generator: torch.Generator | None) -> torch.Tensor:
-        """Epsilon MSE; ``context``/``target`` (B, 3, h, w) in [-1, 1] (the future frame), ``actions``
-        normalised (B, chunk, A)."""
+        """MSE of the network's prediction (noise, velocity or clean sample, per ``prediction_type``);
+        ``context``/``target`` (B, 3, h, w) in [-1, 1] (the future frame), ``actions`` normalised (B, chunk, A)."""
         x0 = self.to_target(context, target)
         noise = torch.randn(x0.shape, generator=generator).to(x0.device)
         t = torch.randint(0, self.config.num_train_timesteps, (len(x0),), generator=generator).to(x0.device)
         noisy = self.train_scheduler.add_noise(x0, noise, t)
-        return F.mse_loss(self.network(noisy, t, context, actions), noise)
+        kind = self.config.prediction_type
+        goal = noise if kind == "epsilon" else x0 if kind == "sample" else self.train_scheduler.get_velocity(x0, noise, t)
+        return F.mse_loss(self.network(noisy, t, context, actions), goal)
 
     # -- prediction --------------------------------------------------------------------------------
     @torch.no_grad()
     def denoise(self, context: torch.Tensor, actions: torch.Tensor, generator: torch.Generator | None,
-                eps_model: EpsModel | None = None) -> torch.Tensor:
-        """DDIM from noise to the predicted frames (N, 3, h, w) in [-1, 1]; ``eps_model(x, t)``
-        replaces the network (tests pass an oracle; it predicts the noise of the diffused quantity,
-        see :meth:`to_target`)."""
+                model_fn: ModelFn | None = None) -> torch.Tensor:
+        """DDIM from noise to the predicted frames (N, 3, h, w) in [-1, 1]; ``model_fn(x, t)``
+        replaces the network (tests pass an oracle; it predicts what ``prediction_type`` names, of
+        the diffused quantity, see :meth:`to_target`)."""
         self.network.eval()
-        if eps_model is None:
-            def eps_model(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        if model_fn is None:
+            def model_fn(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
                 return self.network(x, t, context, actions)
         h, w = self.config.image_size
         x = torch.randn((len(actions), 3, h, w), generator=generator).to(self.device)
-        return self.from_target(context, ddim_sample(eps_model, x, self.inference_scheduler).clamp(-1, 1))
+        return self.from_target(context, ddim_sample(model_fn, x, self.inference_scheduler).clamp(-1, 1))
 
     @torch.no_grad()
     def predict_unit(self, frame: np.ndarray, actions: torch.Tensor | np.ndarray,
@@ -171,6 +173,7 @@ class AVDModel:
         version = meta.pop("version", 1)
         if not isinstance(version, int) or version < 2:
             meta.setdefault("target", "frame")
+            meta.setdefault("prediction_type", "epsilon")
         model = cls.build(AVDConfig.from_dict(meta))
         try:
             model.network.load_state_dict(load_file(str(path / WEIGHTS)), strict=True)
@@ -197,7 +200,7 @@ def model_card(model: AVDModel, info: Mapping[str, Any]) -> str:
              f"- pixel U-Net {list(c.channels)}, {c.blocks} residual blocks per level, no attention, actions and the "
              f"diffusion step through adaptive GroupNorm; {model.num_parameters() / 1e6:.2f} M parameters",
              f"- diffusion of the {'change from the current frame' if c.target == 'residual' else 'future frame'}: "
-             f"DDPM {c.num_train_timesteps} steps ({c.beta_schedule}, epsilon), DDIM "
+             f"DDPM {c.num_train_timesteps} steps ({c.beta_schedule}, {c.prediction_type}), DDIM "
              f"{c.num_inference_steps} steps to predict",
              "- load: `swmctl.avd.model.AVDModel.load(path)`; `predict(frame, actions, generator, camera_size=True)`"]
     lines += [f"- {k}: {v}" for k, v in info.items()]
