@@ -32,6 +32,19 @@ def test_ssim_is_one_for_equal_frames_and_lower_for_noise():
     assert abs(avd_quality.ssim(rng.integers(0, 256, a.shape, dtype=np.uint8), a)) < 0.1
 
 
+def test_moving_pixel_psnr_counts_only_the_pixels_that_changed():
+    start = np.zeros((2, 4, 6, 3), np.uint8)
+    after = start.copy()
+    after[0, 1, 2] = 200  # one pixel moved in the first frame, none in the second
+    mask = avd_quality.moving_pixels(start, after)
+    assert mask.sum() == 1 and mask[0, 1, 2]
+    pred = after.copy()
+    pred[1] = 50  # wrong only where nothing moved: invisible to the moving-pixel PSNR
+    assert avd_quality.masked_psnr(pred, after, mask) == pytest.approx(10 * np.log10(255 ** 2 / 1e-10))  # exact there
+    assert avd_quality.masked_psnr(start, after, mask) == pytest.approx(10 * np.log10(255 ** 2 / 200 ** 2))
+    assert np.isnan(avd_quality.masked_psnr(start, after, np.zeros_like(mask)))
+
+
 def test_benchmark_reports_quality_and_accuracies(tmp_path, capsys):
     collect(CollectConfig(env="langtable", policy="play", max_steps=12), [0, 1], tmp_path / "play")
     make_saqa([tmp_path / "play"], tmp_path / "saqa", SaqaOptions(horizons=4, max_horizon=6, seed=0), make_rule("1"))
@@ -48,7 +61,8 @@ def test_benchmark_reports_quality_and_accuracies(tmp_path, capsys):
     assert out["frames"] == 3 and out["questions"] >= 3 and out["chunk"] == 4
     assert 0 < out["psnr_avd"] < out["psnr_copy"]  # an untrained AVD is worse than copying frame t
     assert -1 <= out["ssim_avd"] < out["ssim_copy"] <= 1
-    for k in ("swm_accuracy_true_frame", "swm_accuracy_avd_frame", "swm_accuracy_start_frame_with_actions"):
+    for k in ("swm_accuracy_true_frame", "swm_accuracy_avd_frame", "swm_accuracy_start_frame_with_actions",
+              "swm_accuracy_copy_frame", "moving_pixel_fraction"):
         assert 0 <= out[k] <= 1
     assert avd_quality.main(["--avd", str(tmp_path / "nope"), "--model", str(tmp_path / "swm"),
                              "--saqa", str(tmp_path / "saqa")]) == 2
