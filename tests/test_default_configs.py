@@ -10,16 +10,20 @@ DEFAULTS = Path(__file__).resolve().parents[1] / "scripts" / "defaults"
 
 @pytest.mark.parametrize("path", sorted(DEFAULTS.glob("*.yaml")), ids=lambda p: p.name)
 def test_default_training_yaml_loads_and_checks(path):
+    from swmctl.avd.config import AVDConfig, AVDTrainConfig
     from swmctl.model.train import TrainConfig
     from swmctl.policies.config import PolicyTrainConfig
     from swmctl.policies.idql_train import IDQLTrainConfig
 
     # the file name's first word names the kind; each from_yaml runs its class's checks
-    config_class = {"swm": TrainConfig, "policy": PolicyTrainConfig, "idql": IDQLTrainConfig}
+    config_class = {"swm": TrainConfig, "policy": PolicyTrainConfig, "idql": IDQLTrainConfig, "avd": AVDTrainConfig}
     kind = path.stem.split("_")[0]
     if kind not in config_class:
-        pytest.fail(f"{path.name}: a defaults YAML must start with swm_, policy or idql_")
-    assert config_class[kind].from_yaml(path).max_minutes > 0
+        pytest.fail(f"{path.name}: a defaults YAML must start with one of {', '.join(f'{k}_' for k in config_class)}")
+    cfg = config_class[kind].from_yaml(path)
+    assert cfg.max_minutes > 0
+    if kind == "avd":  # the network options also pass the model's own checks (channels vs groups, ...)
+        AVDConfig.from_dict({**AVDConfig().to_dict(), **cfg.model}).check()
 
 
 def test_the_zero_horizon_recipe_keeps_the_ranking_losses():
