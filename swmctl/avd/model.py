@@ -2,8 +2,9 @@
 
 Training is DDPM (diffusers' DDPMScheduler, squared-cosine betas, v-prediction by default) on
 frames scaled to [-1, 1] at a low resolution, of the change from the current frame (``target:
-residual``, the default) or of the future frame itself (``target: frame``); prediction is deterministic DDIM (eta = 0) with a few
-steps from noise drawn from the caller's generator, so a seeded prediction is reproducible.
+residual``, the default) or of the future frame itself (``target: frame``); prediction is
+deterministic DDIM (eta = 0) with a few steps from noise drawn from the caller's generator, so a
+seeded prediction is reproducible.
 Actions are scaled from the world's bounds to [-1, 1]. The checkpoint folder holds
 ``config.json`` (format ``swmctl-avd``), ``model.safetensors`` and a model card.
 """
