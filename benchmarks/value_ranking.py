@@ -57,6 +57,7 @@ from swmctl.errors import SwmctlError
 from swmctl.evaluation.envs import make_eval_env
 from swmctl.model.commands import resolve_checkpoint
 from swmctl.model.swm import SemanticWorldModel
+from swmctl.planning.avd import AVDValue
 from swmctl.planning.spec import Subgoal, TaskSpec, load_task_spec, spec_questions, task_families
 from swmctl.planning.value import ValueFunction
 from swmctl.utils.seeds import parse_seed_spec
@@ -450,6 +451,7 @@ def collect(model: SemanticWorldModel, world: str, task: str, seeds: list[int], 
     sources = question_sources(world, task, spec)
     proposer = load_base_policy(world, task, args)
     kinds = candidate_kinds(args)
+    avd = load_avd(args, world)
     gen = torch.Generator().manual_seed(0)
     tally = Tally(subgoals=[g.name for g in spec.subgoals])
     t0 = time.perf_counter()
@@ -466,6 +468,9 @@ def collect(model: SemanticWorldModel, world: str, task: str, seeds: list[int], 
                 with torch.no_grad():
                     p = value.desired_probs(torch.from_numpy(cands)).numpy()  # (N, prefixes, questions)
                     v = value(torch.from_numpy(cands)).numpy()  # V as the planner ranks (the objective's)
+                    if avd is not None:  # the AVD planner's V instead: the SWM on the predicted frames
+                        v = AVDValue(avd, model, value.image, subgoal, HORIZON, seed,
+                                     objective=args.objective)(torch.from_numpy(cands)).numpy()
                 tally.phases.append(phase)
                 tally.values.append(v)
                 tally.gains.append(ep.gains(phase, states))
@@ -480,6 +485,19 @@ def collect(model: SemanticWorldModel, world: str, task: str, seeds: list[int], 
             ep.close()
     tally.seconds = time.perf_counter() - t0
     return tally
+
+
+def load_avd(args: argparse.Namespace, world: str) -> Any | None:
+    """The ``--avd`` model (None without it), checked against the world and the horizon."""
+    if not args.avd:
+        return None
+    from swmctl.avd.model import AVDModel, resolve_avd_checkpoint
+
+    avd = AVDModel.load(resolve_avd_checkpoint(args.avd))
+    if avd.config.world != world or avd.config.chunk != HORIZON:
+        raise SwmctlError(f"--avd {args.avd} predicts {avd.config.world} frames after {avd.config.chunk} actions; "
+                          f"this ranking needs {world} after {HORIZON}")
+    return avd
 
 
 def rank_task(model: SemanticWorldModel, world: str, task: str, seeds: list[int], args: argparse.Namespace) -> dict:
@@ -524,6 +542,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--objective", choices=("logprob", "prob"), default=None,
                     help="the value ranked for every subgoal: sum of W log p(desired) or W p (the paper's); "
                          "default: each subgoal's spec, as the planners do")
+    ap.add_argument("--avd", help="an AVD run: rank by the AVD planner's value (the world model's zero-horizon "
+                    "answers on the frames it predicts) instead of the world model's own; the answer "
+                    "statistics stay the world model's")
     ap.add_argument("--out", help="also write the JSON report here")
     return ap
 

@@ -207,3 +207,50 @@ def test_push_terms_report_on_a_langtable_episode() -> None:
     assert PT.mean_corr([np.array([1.0, 2, 3])], [np.array([2.0, 4, 7])]) == pytest.approx(
         np.corrcoef([1, 2, 3], [2, 4, 7])[0, 1])
     assert PT.mean_corr([np.ones(3)], [np.arange(3.0)]) is None  # a constant side: no correlation
+
+
+def test_avd_ranks_by_the_world_model_on_predicted_frames(tmp_path) -> None:
+    """--avd: the ranked V is the AVD planner's (the SWM at zero horizon on AVD's frames), recomputed
+    here on the same candidates and frame; without it V is the SWM's own; a wrong AVD is one error."""
+    from swmctl.avd.config import AVDConfig
+    from swmctl.avd.model import AVDModel
+    from swmctl.errors import SwmctlError
+    from swmctl.model.actions import ActionStats
+    from swmctl.model.swm import SemanticWorldModel
+    from swmctl.planning.avd import AVDValue
+    from swmctl.planning.spec import load_task_spec, spec_questions
+
+    task = "push_red_moon_to_blue_cube"
+    torch.manual_seed(0)
+    model = SemanticWorldModel.build(list(spec_questions(load_task_spec("langtable", task))),
+                                     ActionStats.from_bounds(-0.03, 0.03, dim=2), "langtable", (180, 320),
+                                     image_size=(90, 160), max_actions=16, d_model=32, conv_channels=32, head_hidden=64)
+    tiny = {"channels": [8, 8, 16], "blocks": 1, "groups": 4, "embed_dim": 16, "num_inference_steps": 2}
+    AVDModel.build(AVDConfig.from_dict({**AVDConfig().to_dict(), **tiny})).save(tmp_path / "avd")
+    base = ["--model", "unused", "--tasks", task, "--proposer", "oracle_noise", "--candidates", "3",
+            "--replans", "1", "--execute", "4"]
+    seen = {}
+    orig = VR.AVDValue
+
+    class Recording(AVDValue):  # the benchmark's AVDValue, keeping what it was called on
+        def __call__(self, actions: torch.Tensor) -> torch.Tensor:
+            seen.update(image=self.image.copy(), actions=actions.clone(), seed=self.seed, subgoal=self.subgoal)
+            return super().__call__(actions)
+
+    VR.AVDValue = Recording
+    try:
+        runs = {}
+        for extra in ([], ["--avd", str(tmp_path / "avd")]):
+            args = VR.build_parser().parse_args([*base, *extra])
+            VR.check_args(args)
+            runs[bool(extra)] = VR.collect(model, "langtable", task, [6000], args)
+    finally:
+        VR.AVDValue = orig
+    avd = AVDModel.load(tmp_path / "avd")
+    again = AVDValue(avd, model, seen["image"], seen["subgoal"], 16, seen["seed"])(seen["actions"]).numpy()
+    np.testing.assert_allclose(runs[True].values[0], again, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(runs[True].values[0], runs[False].values[0])
+    np.testing.assert_array_equal(runs[True].gains[0], runs[False].gains[0])  # the same candidates and outcomes
+    AVDModel.build(AVDConfig.from_dict({**AVDConfig().to_dict(), **tiny, "chunk": 8})).save(tmp_path / "avd8")
+    with pytest.raises(SwmctlError, match="after 8 actions"):
+        VR.load_avd(VR.build_parser().parse_args([*base, "--avd", str(tmp_path / "avd8")]), "langtable")
