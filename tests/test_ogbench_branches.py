@@ -259,3 +259,55 @@ def test_a_base_policy_drives_the_trunk_on_the_evaluation_envs_frames() -> None:
         assert np.array_equal(br.states["qpos"][i, 0], plain.states["qpos"][t])
     noisy, _, _ = _policy_trunk(5, noise_scale=0.1)
     assert not np.allclose(noisy.actions, plain.actions) and np.all(np.abs(noisy.actions) <= 1.0)
+
+
+def test_graded_outcomes_are_the_cubes_metric_quantities(tmp_path) -> None:  # noqa: ANN001
+    """OGBench's graded ranking outcomes come from the branch states in metres: the named pair's
+    3-D distance change / final distance, the top cube's offset from resting on the bottom one,
+    the cube and the pinch site for the gripper families (also when the question does not name
+    the gripper); sign flipped for negated questions, NaN on trunk rows."""
+    import pyarrow.parquet as pq
+
+    from swmctl.data.collect import collect
+    from swmctl.data.saqa import SaqaDataset
+    from swmctl.data.saqa.families_ogbench import FAMILIES as OG_FAMILIES
+    from swmctl.data.saqa.generate import SaqaOptions, make_saqa
+    from swmctl.data.saqa.splits import make_rule
+    from swmctl.data.store import TrajectoryStore
+    from swmctl.model.actions import ActionStats
+    from swmctl.model.batching import GRADED_FAMILIES, ROBOT_PAIR_FAMILIES, GroupedBatcher
+    from swmctl.model.tokenizer import build_tokenizer
+
+    assert {f.name for f in OG_FAMILIES} <= set(GRADED_FAMILIES)
+    cfg = _cfg(policy="noisy", max_steps=16, branches=K, branch_every=8, branch_horizon=12)
+    collect(cfg, [7], tmp_path / "c")
+    make_saqa([tmp_path / "c"], tmp_path / "s", SaqaOptions(horizons=2, max_horizon=12, seed=0, mixed_only_prob=1.0),
+              make_rule("7", None))
+    ds = SaqaDataset(tmp_path / "s", "all")
+    store = TrajectoryStore(tmp_path / "c")
+    table = pq.read_table(tmp_path / "s" / "saqa.parquet", columns=["obj_a", "obj_b", "negated"]).to_pydict()
+    batcher = GroupedBatcher(ds, build_tokenizer(ds.table["question"].to_pylist()),
+                             ActionStats.from_bounds(-1.0, 1.0, dim=5), (56, 56), max_actions=12,
+                             images=1, questions_per_image=1, seed=0)
+    fams = np.array([ds.family_names[c] for c in ds.family_codes])
+    br = store.branches(7)
+    rng = np.random.default_rng(3)
+    picks = [rng.choice(rows, min(len(rows), 30), replace=False) for f in OG_FAMILIES
+             if len(rows := np.flatnonzero((ds.branch_ids >= 0) & (fams == f.name)))]
+    seen: set[str] = set()
+    for r in np.concatenate(picks):
+        row, fam = ds[int(r)], fams[r]
+        cubes, grip = br.states["cube_pos"][row.branch], br.states["gripper_pos"][row.branch]
+        h, a = row.horizon, int(table["obj_a"][r])
+        pa = cubes[:, a]
+        pb = grip if fam in ROBOT_PAIR_FAMILIES else cubes[:, int(table["obj_b"][r])]
+        want = {"closer": np.linalg.norm(pa[0] - pb[0]) - np.linalg.norm(pa[h] - pb[h]),
+                "near": -np.linalg.norm(pa[h] - pb[h]),
+                "on_top": -(np.linalg.norm(pa[h, :2] - pb[h, :2]) + abs(pa[h, 2] - pb[h, 2] - 0.04))}[
+            GRADED_FAMILIES[fam]]
+        got = float(batcher.make_batch([np.array([r])]).graded[0])
+        assert np.isclose(-got if table["negated"][r] else got, want, atol=1e-5), (fam, row)
+        seen.add(fam)
+    assert seen == {f.name for f in OG_FAMILIES}
+    for r in np.flatnonzero(ds.branch_ids < 0)[:5]:
+        assert np.isnan(float(batcher.make_batch([np.array([r])]).graded[0]))

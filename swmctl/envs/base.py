@@ -136,3 +136,7 @@ class World(Protocol):
 
         Training-time targets from privileged state (the world model never sees them at inference).
         """
+
+    def graded_points(self, states: dict[str, np.ndarray], attrs: dict[str, Any]) -> np.ndarray:
+        """Every object, then the robot, in the space where the graded ranking loss measures
+        distances: (T+1, n_objects + 1, D). Its unit is that of ``graded_rank_margin``."""

@@ -81,23 +81,28 @@ def start_frame_keys(ds: SaqaDataset) -> np.ndarray:
     return (ds.collections.astype(np.int64) << 40) | (ds.seeds.astype(np.int64) << 16) | ds.starts.astype(np.int64)
 
 
-# The continuous quantity behind a thresholded family's answer (higher = further towards "yes"):
-# "closer" = the pair's distance shrank by this much, "near" = minus the pair's distance after
-# the actions, "moved" = the first object's displacement. LangTable only: there every object
-# lies on the table plane, so image distances order outcomes like metric ones (OGBench's cubes
-# are lifted, and one above another looks near in the image).
+# The continuous quantity behind a thresholded family's answer (higher = further towards "yes"),
+# measured between the world's graded points (``World.graded_points``: LangTable's image plane,
+# OGBench's metres): "closer" = the pair's distance shrank by this much, "near" = minus the pair's
+# distance after the actions, "moved" = the first object's displacement, "on_top" = minus how far
+# the first cube is from resting on the second (horizontal offset + error of the height step).
 GRADED_FAMILIES = {"blocks_closer": "closer", "peg_closer_to_block": "closer", "block_touching_block": "near",
-                   "peg_touching_block": "near", "block_moved": "moved"}
+                   "peg_touching_block": "near", "block_moved": "moved",
+                   "cube_closer_to_cube": "closer", "gripper_closer_to_cube": "closer", "cube_touching_cube": "near",
+                   "gripper_touching_cube": "near", "cube_grasped": "near", "cube_on_cube": "on_top"}
+# Families about the robot and one object: their pair is (that object, the robot) whether or not,
+# and in whichever order, the question names the robot ("Will the blue cube be grasped?").
+ROBOT_PAIR_FAMILIES = frozenset({"peg_closer_to_block", "peg_touching_block", "gripper_closer_to_cube",
+                                 "gripper_touching_cube", "cube_grasped"})
+OGBENCH_STACK_STEP = 0.04  # m: centre height of a cube resting on another (two 0.02 m half-sizes)
 
 
-def graded_outcome(kind: str, now: np.ndarray, future: np.ndarray, aspect: float) -> float:
-    """The graded quantity of ``kind`` for the first two roles' image positions (rows of
-    ``now`` / ``future``, (row, col) in [-1, 1]); ``aspect`` = width / height of the image, so
-    that a distance counts rows and columns alike (in half image heights)."""
-    scale = np.array([1.0, aspect], np.float32)
+def graded_outcome(kind: str, now: np.ndarray, future: np.ndarray) -> float:
+    """The graded quantity of ``kind`` for a pair's graded points (rows of ``now`` / ``future``,
+    the pair's first object first), distances in the points' own unit."""
 
     def d(a: np.ndarray, b: np.ndarray) -> float:
-        return float(np.linalg.norm((a - b) * scale))
+        return float(np.linalg.norm(a - b))
 
     if kind == "closer":
         return d(now[0], now[1]) - d(future[0], future[1])
@@ -105,6 +110,9 @@ def graded_outcome(kind: str, now: np.ndarray, future: np.ndarray, aspect: float
         return -d(future[0], future[1])
     if kind == "moved":
         return d(future[0], now[0])
+    if kind == "on_top":
+        top, bottom = future[0], future[1]
+        return -(d(top[:2], bottom[:2]) + abs(float(top[2] - bottom[2]) - OGBENCH_STACK_STEP))
     raise ValueError(f"unknown graded kind {kind!r}")
 
 
@@ -127,6 +135,7 @@ class EpisodeCache:
         world = get_world(episode.attrs["env"])
         ep = {"rgb": resize_frames(episode.rgb, self.image_size), "actions": episode.actions,
               "positions": world.image_positions(episode.states, episode.attrs),
+              "graded_points": world.graded_points(episode.states, episode.attrs),
               "names": world.object_names(episode.attrs)}
         br = episode.branches
         if br is not None and len(br):
@@ -134,8 +143,10 @@ class EpisodeCache:
             b, h1 = len(br), br.horizon + 1
             flat = {k: v.reshape(b * h1, *v.shape[2:]) for k, v in br.states.items()}
             pos = world.image_positions(flat, episode.attrs)
+            points = world.graded_points(flat, episode.attrs)
             ep["branch_actions"] = br.actions
             ep["branch_positions"] = pos.reshape(b, h1, *pos.shape[1:])
+            ep["branch_graded_points"] = points.reshape(b, h1, *points.shape[1:])
         self._cache[key] = ep
         if len(self._cache) > self.capacity:
             self._cache.popitem(last=False)
@@ -168,7 +179,6 @@ class GroupedBatcher:
         self._mentions: dict[tuple[str, tuple[str, ...]], list[int]] = {}
         self._questions = ds.table["question"]
         self._negated = ds.negated
-        self._aspect = float(image_size[1]) / float(image_size[0])
         self.branch_group_prob = float(branch_group_prob)
         self._index_question_groups(key, w)
 
@@ -259,9 +269,11 @@ class GroupedBatcher:
                                           "whose episode has no branches")
                     acts.append(ep["branch_actions"][br, :h])
                     steps = ep["branch_positions"][br, 1:h + 1]
+                    points_after = ep["branch_graded_points"][br, h]
                 else:
                     acts.append(ep["actions"][start:start + h])
                     steps = pos[start + 1:start + h + 1]
+                    points_after = ep["graded_points"][start + h]
                 fpos = steps[-1] if h else pos[start]
                 labels.append(bool(ds.answers[r]))
                 fams.append(ds.family_names[ds.family_codes[r]])
@@ -276,7 +288,7 @@ class GroupedBatcher:
                     now[k], fut[k], mask[k] = pos[start, j], fpos[j], True
                     cols[k] = j
                 now[-1], fut[-1], mask[-1] = pos[start, -1], fpos[-1], True
-                graded.append(self._graded(fams[-1], grp, objs, now, fut, int(r)))
+                graded.append(self._graded(fams[-1], grp, objs, ep["graded_points"][start], points_after, int(r)))
                 paths.append(steps[:, cols])
                 tn.append(now)
                 tf.append(fut)
@@ -301,19 +313,22 @@ class GroupedBatcher:
             pair_group=torch.tensor(pg, dtype=torch.long), target_path=torch.from_numpy(path),
             graded=torch.tensor(graded, dtype=torch.float32))
 
-    def _graded(self, family: str, group: int, objs: list[int], now: np.ndarray, fut: np.ndarray, row: int) -> float:
-        """``graded_outcome`` of a branch row (its sign flipped for a negated question); NaN for
-        trunk rows and families without one. The peg families' second role is the robot (the
-        last target row), whichever order the question names them in."""
+    def _graded(self, family: str, group: int, objs: list[int], now: np.ndarray, after: np.ndarray,
+                row: int) -> float:
+        """``graded_outcome`` of a branch row (its sign flipped for a negated question) from every
+        object's graded points before (``now``) and after (``after``) its actions; NaN for trunk
+        rows and families without one. The robot is the points' last row (:data:`ROBOT` = -1)."""
         kind = GRADED_FAMILIES.get(family)
         if kind is None or group < 0:
             return float("nan")
-        if family.startswith("peg_"):
-            k = next((i for i, o in enumerate(objs) if o != ROBOT), None)
-            if k is None:
+        if family in ROBOT_PAIR_FAMILIES:
+            thing = next((o for o in objs if o != ROBOT), None)
+            if thing is None:
                 return float("nan")
-            now, fut = now[[k, -1]], fut[[k, -1]]
-        elif len(objs) < (1 if kind == "moved" else 2):
-            return float("nan")
-        value = graded_outcome(kind, now, fut, self._aspect)
+            pair = [thing, ROBOT]
+        else:
+            pair = objs[:1] if kind == "moved" else objs[:2]
+            if len(pair) < (1 if kind == "moved" else 2):
+                return float("nan")
+        value = graded_outcome(kind, now[pair], after[pair])
         return -value if self._negated[row] else value

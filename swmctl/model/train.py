@@ -56,8 +56,9 @@ class TrainConfig:
     aux_weight: float = 1.0  # attention position supervision (training-time aid)
     rank_weight: float = 1.0  # pairwise ranking loss between branches of one start and question
     # The same among branches with one answer, ordered by how far their outcome lies towards "yes"
-    # (LangTable's closer / touching / moved families; swmctl.model.swm.graded_rank_loss), and the
-    # smallest difference of that outcome that makes a pair (half image heights; 1 cm ~ 0.04).
+    # (closer / touching / moved / on-top families; swmctl.model.swm.graded_rank_loss), and the
+    # smallest difference of that outcome that makes a pair, in the world's graded unit
+    # (World.graded_points): LangTable half image heights (1 cm ~ 0.04), OGBench metres (0.005 = 5 mm).
     graded_rank_weight: float = 0.0
     graded_rank_margin: float = 0.02
     # Squared error of every object's position after each action (needs model: {path_head: true}).

@@ -96,6 +96,12 @@ class LangTableWorld:
         px = S.world_to_pixel(xyz)  # (col, row) in pixels
         return np.stack([px[..., 1] / S.IMAGE_H * 2 - 1, px[..., 0] / S.IMAGE_W * 2 - 1], -1).astype(np.float32)
 
+    def graded_points(self, states: dict[str, np.ndarray], attrs: dict[str, Any]) -> np.ndarray:
+        """Image positions with columns scaled to rows (units of half the image height, about 25 cm
+        on the table): every object lies on the table plane, so image distances order outcomes as
+        metric ones do, and the shipped recipes' margin (0.02, about 0.5 cm) is in these units."""
+        return self.image_positions(states, attrs) * np.array([1.0, S.IMAGE_W / S.IMAGE_H], np.float32)
+
     def _env(self, cfg: CollectConfig) -> LangTableEnv:
         key = (cfg.task, cfg.ood, cfg.max_steps, cfg.policy == "play")
         env = self._envs.get(key)

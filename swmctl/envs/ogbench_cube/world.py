@@ -191,6 +191,12 @@ class OGBenchCubeWorld:
 
         return image_positions(states)
 
+    def graded_points(self, states: dict[str, np.ndarray], attrs: dict[str, Any]) -> np.ndarray:
+        """Cube centres, then the pinch site, in metres (world frame): the cubes leave the table
+        plane, and one above another looks near in the image, so the graded loss measures in 3-D."""
+        cubes = np.asarray(states["cube_pos"], np.float32)
+        return np.concatenate([cubes, np.asarray(states["gripper_pos"], np.float32)[:, None]], 1)
+
     def env_meta(self, cfg: CollectConfig) -> dict[str, Any]:
         from swmctl.envs.ogbench_cube.gl import import_mujoco
 
