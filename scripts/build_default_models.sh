@@ -84,8 +84,20 @@ langtable_lane() {
   # fifth stage: 3,000 more steps with the graded loss at weight 2 (push table 57.2% -> 64.0%,
   # docs/world-model.md "The graded loss at weight 2")
   swmctl train --saqa lt_saqa_pol3 --out lt_swm_ft4 --config "$CFG/swm_langtable_finetune4.yaml" --init-from lt_swm_ft3
-  swmctl train --eval-only --model lt_swm_ft4 --saqa lt_saqa --json > lt_swm_ft4_eval.json
-  swmctl train --eval-only --model lt_swm_ft4 --saqa lt_saqa_ood --json > lt_swm_ft4_eval_ood.json
+  # sixth stage: fresh branches of four of the bases (seeds 0-19), the expert push branches and 60
+  # play episodes, 3,000 steps with the graded loss at weight 4 (push rows on the multi-step lane's
+  # bases 56.0% -> 66.0%, docs/world-model.md "The graded loss at weight 4")
+  for t in green_cube_to_blue_moon red_pentagon_to_blue_moon yellow_pentagon_to_red_moon yellow_star_to_blue_cube; do
+    swmctl collect --env langtable --policy diffusion --policy-run lt_policy_push_$t --task push_$t --seeds 0-19 \
+        --branches 8 --branch-every 8 --branch-kinds 'policy*4,oracle,push_away*2,oracle_noise' --noise-scale 0.003 \
+        --out lt_brpol4_push_$t
+  done
+  swmctl collect --env langtable --policy play --seeds 0-59 --out lt_play
+  [ -f lt_saqa_w4/meta.json ] || swmctl make-saqa lt_br_expert_push_* lt_brpol4_push_* lt_play --out lt_saqa_w4 \
+      --test-seeds 15-19,35-39,50-59 --no-progress
+  swmctl train --saqa lt_saqa_w4 --out lt_swm_ft6 --config "$CFG/swm_langtable_finetune6.yaml" --init-from lt_swm_ft4
+  swmctl train --eval-only --model lt_swm_ft6 --saqa lt_saqa --json > lt_swm_ft6_eval.json
+  swmctl train --eval-only --model lt_swm_ft6 --saqa lt_saqa_ood --json > lt_swm_ft6_eval_ood.json
 }
 
 ogbench_lane() {
@@ -129,12 +141,12 @@ wait $og
 
 # closed-loop measurements for the model cards (seeds 6000-6049 are never trained on)
 cd "$W"
-swmctl eval --task reach_blue_cube --model lt_swm_ft4 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+swmctl eval --task reach_blue_cube --model lt_swm_ft6 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_lt_reach_blue_cube
-swmctl eval --task separate_green_star --model lt_swm_ft4 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+swmctl eval --task separate_green_star --model lt_swm_ft6 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_lt_separate_green_star
 for t in reach_purple_cube separate_green_moon; do
-  swmctl eval --task $t --ood --model lt_swm_ft4 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+  swmctl eval --task $t --ood --model lt_swm_ft6 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
       --no-report --no-progress --out eval_lt_ood_$t
 done
 swmctl eval --task reach_red --model og_swm_ft --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
@@ -143,17 +155,17 @@ swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --mode
     --proposals 16 --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy_swm
 swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy
-swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --model lt_swm_ft4 \
+swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --model lt_swm_ft6 \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy_swm
 swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy
 
 SHIP="python $HERE/ship_checkpoint.py"
-$SHIP lt_swm_ft4/best swm_langtable --eval-only lt_swm_ft4_eval.json --eval-only lt_swm_ft4_eval_ood.json \
+$SHIP lt_swm_ft6/best swm_langtable --eval-only lt_swm_ft6_eval.json --eval-only lt_swm_ft6_eval_ood.json \
     --eval eval_lt_reach_blue_cube --eval eval_lt_separate_green_star \
     --eval eval_lt_ood_reach_purple_cube --eval eval_lt_ood_separate_green_moon --eval eval_lt_policy_swm \
-    --note "data: scripts/build_default_models.sh (LangTable lane), seeds 0-99, plus branches of five base policies' samples (seeds 0-59 / 0-39, then with push_away seeds 0-39 / 40-59); held out: seeds 25-29,35-39,50-59,90-99" \
-    --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread, then scripts/defaults/swm_langtable_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_langtable_finetune2.yaml, 3,000 steps, then scripts/defaults/swm_langtable_finetune3.yaml (graded ranking loss), 3,000 steps, then scripts/defaults/swm_langtable_finetune4.yaml (graded loss at weight 2), 3,000 steps"
+    --note "data: scripts/build_default_models.sh (LangTable lane), seeds 0-99, plus branches of five base policies' samples (seeds 0-59 / 0-39, then with push_away seeds 0-39 / 40-59), then branches of four bases' samples (seeds 0-19) with the expert push branches and play; held out: seeds 25-29,35-39,50-59,90-99 (the last stage: 15-19,35-39,50-59)" \
+    --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread, then scripts/defaults/swm_langtable_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_langtable_finetune2.yaml, 3,000 steps, then scripts/defaults/swm_langtable_finetune3.yaml (graded ranking loss), 3,000 steps, then scripts/defaults/swm_langtable_finetune4.yaml (graded loss at weight 2), 3,000 steps, then scripts/defaults/swm_langtable_finetune6.yaml (graded loss at weight 4, on branches of four bases), 3,000 steps"
 $SHIP og_swm_ft/best swm_ogbench --eval-only og_swm_ft_eval.json --eval eval_og_reach_red --eval eval_og_policy_swm \
     --note "data: 100 expert stack_blue_yellow + 100 mix episodes with branches, seeds 0-99 (held out 90-99); then branches of the stack_blue_yellow / stack_blue_green bases' samples (seeds 0-29 / 0-19,25-29) and 30 + 30 expert / mix episodes with branches (seeds 100-129); held out: 25-29, 125-129" \
     --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread, then scripts/defaults/swm_ogbench_finetune.yaml (--init-from), 30 minutes"

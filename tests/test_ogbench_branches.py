@@ -264,8 +264,8 @@ def test_a_base_policy_drives_the_trunk_on_the_evaluation_envs_frames() -> None:
 def test_graded_outcomes_are_the_cubes_metric_quantities(tmp_path) -> None:  # noqa: ANN001
     """OGBench's graded ranking outcomes come from the branch states in metres: the named pair's
     3-D distance change / final distance, the top cube's offset from resting on the bottom one,
-    the cube and the pinch site for the gripper families (also when the question does not name
-    the gripper); sign flipped for negated questions, NaN on trunk rows."""
+    the cube and the pinch site for the gripper families; sign flipped for negated questions, NaN
+    on trunk rows and for "cube grasped"."""
     import pyarrow.parquet as pq
 
     from swmctl.data.collect import collect
@@ -278,7 +278,8 @@ def test_graded_outcomes_are_the_cubes_metric_quantities(tmp_path) -> None:  # n
     from swmctl.model.batching import GRADED_FAMILIES, ROBOT_PAIR_FAMILIES, GroupedBatcher
     from swmctl.model.tokenizer import build_tokenizer
 
-    assert {f.name for f in OG_FAMILIES} <= set(GRADED_FAMILIES)
+    graded = {f.name for f in OG_FAMILIES} - {"cube_grasped"}  # a grasp is not a matter of distance
+    assert graded <= set(GRADED_FAMILIES) and "cube_grasped" not in GRADED_FAMILIES
     cfg = _cfg(policy="noisy", max_steps=16, branches=K, branch_every=8, branch_horizon=12)
     collect(cfg, [7], tmp_path / "c")
     make_saqa([tmp_path / "c"], tmp_path / "s", SaqaOptions(horizons=2, max_horizon=12, seed=0, mixed_only_prob=1.0),
@@ -301,13 +302,16 @@ def test_graded_outcomes_are_the_cubes_metric_quantities(tmp_path) -> None:  # n
         h, a = row.horizon, int(table["obj_a"][r])
         pa = cubes[:, a]
         pb = grip if fam in ROBOT_PAIR_FAMILIES else cubes[:, int(table["obj_b"][r])]
+        got = float(batcher.make_batch([np.array([r])]).graded[0])
+        if fam not in graded:
+            assert np.isnan(got), fam
+            continue
         want = {"closer": np.linalg.norm(pa[0] - pb[0]) - np.linalg.norm(pa[h] - pb[h]),
                 "near": -np.linalg.norm(pa[h] - pb[h]),
                 "on_top": -(np.linalg.norm(pa[h, :2] - pb[h, :2]) + abs(pa[h, 2] - pb[h, 2] - 0.04))}[
             GRADED_FAMILIES[fam]]
-        got = float(batcher.make_batch([np.array([r])]).graded[0])
         assert np.isclose(-got if table["negated"][r] else got, want, atol=1e-5), (fam, row)
         seen.add(fam)
-    assert seen == {f.name for f in OG_FAMILIES}
+    assert seen == graded
     for r in np.flatnonzero(ds.branch_ids < 0)[:5]:
         assert np.isnan(float(batcher.make_batch([np.array([r])]).graded[0]))

@@ -86,14 +86,17 @@ def start_frame_keys(ds: SaqaDataset) -> np.ndarray:
 # OGBench's metres): "closer" = the pair's distance shrank by this much, "near" = minus the pair's
 # distance after the actions, "moved" = the first object's displacement, "on_top" = minus how far
 # the first cube is from resting on the second (horizontal offset + error of the height step).
+# Not "cube_grasped": ordering its "no" branches by the pinch site's distance to the cube taught
+# the model that a near miss is nearly a grasp (p(grasped) of not-grasped candidates doubled and
+# the stacking rows lost 11 points, docs/world-model.md); a grasp is not a matter of distance.
 GRADED_FAMILIES = {"blocks_closer": "closer", "peg_closer_to_block": "closer", "block_touching_block": "near",
                    "peg_touching_block": "near", "block_moved": "moved",
                    "cube_closer_to_cube": "closer", "gripper_closer_to_cube": "closer", "cube_touching_cube": "near",
-                   "gripper_touching_cube": "near", "cube_grasped": "near", "cube_on_cube": "on_top"}
+                   "gripper_touching_cube": "near", "cube_on_cube": "on_top"}
 # Families about the robot and one object: their pair is (that object, the robot) whether or not,
-# and in whichever order, the question names the robot ("Will the blue cube be grasped?").
+# and in whichever order, the question names the robot ("Is the gripper touching the blue cube?").
 ROBOT_PAIR_FAMILIES = frozenset({"peg_closer_to_block", "peg_touching_block", "gripper_closer_to_cube",
-                                 "gripper_touching_cube", "cube_grasped"})
+                                 "gripper_touching_cube"})
 OGBENCH_STACK_STEP = 0.04  # m: centre height of a cube resting on another (two 0.02 m half-sizes)
 
 
