@@ -72,6 +72,28 @@ def test_evaluate_writes_info_videos_and_resumes(tiny_model, tmp_path):
         evaluate(_cfg(tiny_model, planner="gradient", planner_settings={}), out)
 
 
+def test_a_resume_with_other_weights_at_the_same_path_is_an_error(tiny_model, tmp_path):
+    """The settings name the model by path; its weights' fingerprint catches a model replaced in
+    place (retrained into the same folder, a new shipped model) before episodes get mixed."""
+    import shutil
+
+    from swmctl.evaluation.fingerprints import FILE
+
+    model = tmp_path / "model"
+    shutil.copytree(tiny_model, model)
+    out = tmp_path / "ev"
+    evaluate(_cfg(model, seeds=(6000,)), out)
+    assert set(json.loads((out / FILE).read_text())) == {"model"}
+    evaluate(_cfg(model, seeds=(6000, 6001)), out)  # same weights: resumes
+    weights = model / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:-1] + bytes([weights.read_bytes()[-1] ^ 1]))
+    with pytest.raises(SwmctlError, match="model weights changed"):
+        evaluate(_cfg(model, seeds=(6000, 6001, 6002)), out)
+    (out / FILE).unlink()  # a folder from before the fingerprints: cannot be checked, starts its record
+    evaluate(_cfg(model, seeds=(6000, 6001)), out)
+    assert (out / FILE).exists()
+
+
 def test_evaluate_in_two_worker_processes_matches_one(tiny_model, tmp_path):
     one = evaluate(_cfg(tiny_model), tmp_path / "one")
     two = evaluate(_cfg(tiny_model), tmp_path / "two", workers=2)

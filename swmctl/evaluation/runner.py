@@ -22,6 +22,7 @@ import numpy as np
 from swmctl.errors import SwmctlError
 from swmctl.evaluation.envs import check_task, make_eval_env, success_of
 from swmctl.data.manifest import read_json
+from swmctl.evaluation.fingerprints import check_and_record, checkpoint_digests
 from swmctl.evaluation.intervals import wilson_interval
 from swmctl.evaluation.records import load_episode_record
 from swmctl.planning.spec import check_done_threshold, check_objective
@@ -413,6 +414,8 @@ def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
         old = read_json(cfg_path, "evaluation settings")
         if old != json.loads(json.dumps(cfg.identity())):
             raise SwmctlError(f"{out} holds an evaluation with other settings; use another --out")
+    policies = [cfg.policy] if cfg.policy else list(cfg.subgoal_policies)
+    check_and_record(out, checkpoint_digests(cfg.model, policies, cfg.planner_settings.get("avd")))
     write_json_atomic(cfg_path, cfg.identity())
     done = {s: r for s, r in _load_done(out / EPISODES).items() if s in set(cfg.seeds)}
     video_seeds = set(list(cfg.seeds)[:max(0, videos)])
