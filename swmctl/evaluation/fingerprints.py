@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
-from typing import Any
-
 from swmctl.errors import SwmctlError
 from swmctl.data.manifest import read_json
 from swmctl.utils.io import write_json_atomic
@@ -20,33 +18,34 @@ from swmctl.utils.io import write_json_atomic
 FILE = "eval_weights.json"
 
 
-def weights_digest(path: str | Path) -> str | None:
-    """sha256 over the ``*.safetensors`` files (names and bytes) of the checkpoint that a run folder
-    loads (``best/``, else ``last/``, else the folder itself, as the loaders choose); None if there
-    are none (the loaders report such a folder themselves)."""
-    p = Path(path)
-    for cand in (p / "best", p / "last", p):
-        files = sorted(cand.glob("*.safetensors")) if cand.is_dir() else []
-        if files:
-            h = hashlib.sha256()
-            for f in files:
-                h.update(f.name.encode())
-                with open(f, "rb") as fh:
-                    for block in iter(lambda: fh.read(1 << 20), b""):
-                        h.update(block)
-            return h.hexdigest()
-    return None
+def weights_digest(checkpoint: Path) -> str:
+    """sha256 over the ``*.safetensors`` files (names and bytes) of a checkpoint folder."""
+    h = hashlib.sha256()
+    for f in sorted(Path(checkpoint).glob("*.safetensors")):
+        h.update(f.name.encode())
+        with open(f, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
 
 
-def checkpoint_digests(model: str | None, policies: list[str], avd: str | None) -> dict[str, str]:
-    """The weights' digests of an evaluation's world model, base policies and AVD, by role."""
-    named: dict[str, Any] = {"model": model, "avd": avd}
-    named.update({("policy" if i == 0 and len(policies) == 1 else f"policy_{i}"): p for i, p in enumerate(policies)})
+def checkpoint_digests(model: str | None, policies: dict[str, str], avd: str | None) -> dict[str, str]:
+    """The weights' digests of an evaluation's world model, base policies (by role) and AVD, each
+    of the checkpoint folder its own loader resolves (a run's ``best/`` or ``last/``). A path that
+    does not resolve gets none: its loader reports it when the episodes start."""
+    from swmctl.avd.model import resolve_avd_checkpoint
+    from swmctl.model.checkpoint import resolve_checkpoint
+    from swmctl.policies.proposer import resolve_policy_checkpoint
+
+    named = [(role, resolve_policy_checkpoint, path) for role, path in policies.items()]
+    named += [("model", resolve_checkpoint, model and Path(model)), ("avd", resolve_avd_checkpoint, avd)]
     out = {}
-    for role, path in named.items():
-        digest = weights_digest(path) if path else None
-        if digest:
-            out[role] = digest
+    for role, resolve, path in named:
+        if path:
+            try:
+                out[role] = weights_digest(resolve(path))
+            except SwmctlError:
+                continue
     return out
 
 

@@ -414,7 +414,7 @@ def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
         old = read_json(cfg_path, "evaluation settings")
         if old != json.loads(json.dumps(cfg.identity())):
             raise SwmctlError(f"{out} holds an evaluation with other settings; use another --out")
-    policies = [cfg.policy] if cfg.policy else list(cfg.subgoal_policies)
+    policies = {"policy": cfg.policy} if cfg.policy else {f"policy_{i}": p for i, p in enumerate(cfg.subgoal_policies)}
     check_and_record(out, checkpoint_digests(cfg.model, policies, cfg.planner_settings.get("avd")))
     write_json_atomic(cfg_path, cfg.identity())
     done = {s: r for s, r in _load_done(out / EPISODES).items() if s in set(cfg.seeds)}
