@@ -467,10 +467,11 @@ def collect(model: SemanticWorldModel, world: str, task: str, seeds: list[int], 
                 value = ValueFunction(model, ep.obs, subgoal, HORIZON, objective=args.objective)
                 with torch.no_grad():
                     p = value.desired_probs(torch.from_numpy(cands)).numpy()  # (N, prefixes, questions)
-                    v = value(torch.from_numpy(cands)).numpy()  # V as the planner ranks (the objective's)
-                    if avd is not None:  # the AVD planner's V instead: the SWM on the predicted frames
-                        v = AVDValue(avd, model, value.image, subgoal, HORIZON, seed,
-                                     objective=args.objective)(torch.from_numpy(cands)).numpy()
+                    # V as the planner ranks (the objective's); with --avd, the AVD planner's V: the SWM
+                    # on the predicted frames
+                    rank = value if avd is None else AVDValue(avd, model, value.image, subgoal, HORIZON, seed,
+                                                              objective=args.objective)
+                    v = rank(torch.from_numpy(cands)).numpy()
                 tally.phases.append(phase)
                 tally.values.append(v)
                 tally.gains.append(ep.gains(phase, states))
