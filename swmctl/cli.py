@@ -69,6 +69,9 @@ def collect(
                                                "--policy-run)."),
     policy_run: Optional[Path] = typer.Option(None, help="--policy diffusion: the base-policy run folder "
                                               "('swmctl train --kind policy'); its samples also become branches."),
+    random_floor: bool = typer.Option(False, "--random-floor", help="OGBench: render each episode on a floor "
+                                      "of its own random colour (a function of the seed), never near the --ood "
+                                      "floor's hue, so a world model learns that the floor does not matter."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Collect trajectories (frames, actions, privileged states) into HDF5 shards.
@@ -95,7 +98,8 @@ def collect(
                         random_prob=random_prob, max_steps=max_steps, branches=branches or 0,
                         branch_every=branch_every, branch_horizon=branch_horizon,
                         branch_kinds=parse_branch_kinds(branch_kinds),
-                        policy_run=None if policy_run is None else str(policy_run))
+                        policy_run=None if policy_run is None else str(policy_run),
+                        extra={"floor": "random"} if random_floor else {})
     check_collect_request(cfg, out)  # fail on bad input before the progress bar starts
     if not out_given:
         console.print(f"collecting {policy} episodes into {out} (the default --out)", highlight=False)
@@ -113,6 +117,35 @@ def collect(
     if report.branches:
         out_console.print(f"branches: {report.branches} chunks, {report.branch_states} branch states at "
                           f"{report.branch_states_per_s:.0f} states/s per worker")
+
+
+@app.command("random-floors")
+def random_floors(
+    src: Path = typer.Argument(..., help="An OGBench collection made by 'swmctl collect --env ogbench'."),
+    out: Path = typer.Option(..., help="The copy's folder (created; re-running resumes it)."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+) -> None:
+    """Copy an OGBench collection with its frames rendered again on random floors.
+
+    The same seeds, actions, states and branches; each episode's frames on the floor that
+    'swmctl collect --random-floor' gives its seed (never near the --ood floor's hue). Nothing
+    is simulated, so it costs only the rendering (about 20 ms a frame).
+    """
+    from swmctl.data.manifest import load_manifest
+    from swmctl.envs.ogbench_cube.rerender import rerender_random_floors
+    from swmctl.utils.lock import FolderLock
+    from swmctl.utils.progress import count_progress
+
+    if not (src / "manifest.json").is_file():
+        raise SwmctlError(f"{src} is not a collection (no manifest.json; make one with 'swmctl collect')")
+    total = len(load_manifest(src)["episodes"])
+    with FolderLock(out), count_progress("render", total, progress) as on_episode:
+        report = rerender_random_floors(src, out, on_episode=on_episode)
+    if report.interrupted:
+        Console().print(f"interrupted: {report.rendered} episodes kept in {out}; re-run the same command to resume")
+        raise typer.Exit(130)
+    Console().print(f"rendered {report.rendered} episodes ({report.skipped} already there, {report.frames} frames) "
+                    f"on random floors into {out} in {report.wall_s:.1f} s")
 
 
 # --- commands of the design that later issues build ----------------------------------------------

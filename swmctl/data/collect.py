@@ -114,7 +114,7 @@ def _run_one(job: tuple[dict[str, Any], int, str]) -> dict[str, Any]:
 # --- parent side -------------------------------------------------------------------------------
 
 
-def _recover(out: Path, manifest: dict[str, Any]) -> dict[int, Path]:
+def recover_staging(out: Path, manifest: dict[str, Any]) -> dict[int, Path]:
     """Bring the folder to a consistent state after a crash; return staged episodes by seed."""
     listed = {s["file"] for s in manifest["shards"]}
     for p in out.iterdir():
@@ -136,7 +136,7 @@ def _recover(out: Path, manifest: dict[str, Any]) -> dict[int, Path]:
     return staged
 
 
-def _pack(out: Path, manifest: dict[str, Any], files: list[Path], env_meta: dict[str, Any]) -> None:
+def pack_staged(out: Path, manifest: dict[str, Any], files: list[Path], env_meta: dict[str, Any]) -> None:
     name = f"shard_{len(manifest['shards']):05d}.hdf5"
     files = sorted(files)
     packed = assemble_shard(out / name, files, env_meta)
@@ -151,6 +151,14 @@ def _pack(out: Path, manifest: dict[str, Any], files: list[Path], env_meta: dict
     save_manifest(out, manifest)
     for p in files:
         p.unlink(missing_ok=True)
+
+
+def pack_rest(out: Path, manifest: dict[str, Any], pending: list[Path], env_meta: dict[str, Any],
+              episodes_per_shard: int) -> None:
+    """Pack every staged episode in ``pending`` (and empty it), ``episodes_per_shard`` a shard."""
+    while pending:
+        pack_staged(out, manifest, pending[:episodes_per_shard], env_meta)
+        del pending[:episodes_per_shard]
 
 
 def prepare_config(cfg: CollectConfig) -> CollectConfig:
@@ -205,7 +213,7 @@ def collect(
         manifest = new_manifest(cfg.to_dict())
         save_manifest(out, manifest)
     env_meta = get_world(cfg.env).env_meta(cfg)
-    staged = _recover(out, manifest)
+    staged = recover_staging(out, manifest)
 
     done = {int(s) for s in manifest["episodes"]} | set(staged)
     todo = [s for s in seeds if s not in done]
@@ -227,7 +235,7 @@ def collect(
         report.wall_s = time.perf_counter() - t0
         pending.append(out / STAGING / f"ep_{res['seed']:07d}.hdf5")
         if len(pending) >= episodes_per_shard:
-            _pack(out, manifest, pending[:episodes_per_shard], env_meta)
+            pack_staged(out, manifest, pending[:episodes_per_shard], env_meta)
             del pending[:episodes_per_shard]
         if on_episode is not None:
             on_episode(res, report)
@@ -254,8 +262,6 @@ def collect(
     # Pack what is left so a finished run leaves no staging files. After an interrupt the
     # staged episodes are kept as they are; the next run packs them.
     if not report.interrupted:
-        while pending:
-            _pack(out, manifest, pending[:episodes_per_shard], env_meta)
-            del pending[:episodes_per_shard]
+        pack_rest(out, manifest, pending, env_meta, episodes_per_shard)
     report.wall_s = time.perf_counter() - t0
     return report

@@ -32,3 +32,15 @@ def collect_progress(total: int, enabled: bool = True) -> Iterator[Callable[[dic
             progress.update(task, advance=1, info=f"{report.steps / dt:7.1f} steps/s  success {report.successes}/{report.collected}")
 
         yield on_episode
+
+
+@contextmanager
+def count_progress(label: str, total: int, enabled: bool = True) -> Iterator[Callable[[Any], None]]:
+    """A plain bar of ``total`` items; the callback advances it by one (none if not ``enabled``)."""
+    progress = Progress(
+        TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("ETA"),
+        TimeRemainingColumn(), console=Console(stderr=True), transient=False, disable=not enabled,
+    )
+    with progress:
+        task = progress.add_task(label, total=total)
+        yield lambda _item: progress.update(task, advance=1)

@@ -56,6 +56,8 @@ class LangTableWorld:
             raise SwmctlError(f"--policy {cfg.policy} needs --task (e.g. push_red_moon_to_blue_cube)")
         cfg.check_branches()
         cfg.check_branch_kinds(BRANCH_KINDS, has_policy=cfg.policy == "diffusion")
+        if cfg.extra.get("floor", "default") != "default":
+            raise SwmctlError("--random-floor is an OGBench option (LangTable's board has one colour)")
         if cfg.policy == "diffusion" and not cfg.policy_run:
             raise SwmctlError("--policy diffusion needs --policy-run RUN_DIR (a base policy made by "
                               "'swmctl train --kind policy')")

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from swmctl.envs.ogbench_cube.floor import OOD_FLOOR
 from swmctl.envs.ogbench_cube.gl import import_mujoco, import_ogbench_cube_env
 from swmctl.envs.ogbench_cube.tasks import CUBE_NAMES
 
@@ -32,9 +33,6 @@ IMAGE_SIZE = 224
 CAMERA = "front_pixels"
 NUM_CUBES = 4
 MIN_CUBE_GAP = 0.07  # m between cube centres at reset (cube side 0.04, diagonal 0.057)
-# OGBench's floor texture: rgb1=".08 .11 .16" rgb2=".15 .18 .25" (dark blue-grey checker).
-OOD_FLOOR_RGB1 = (0.42, 0.28, 0.14)
-OOD_FLOOR_RGB2 = (0.55, 0.38, 0.20)
 
 
 @lru_cache(maxsize=1)
@@ -58,8 +56,7 @@ def cube_env_class() -> type:
             arena = super().build_mjcf_model()
             if self._swm_ood:
                 tex = arena.find("texture", "grid")
-                tex.rgb1 = OOD_FLOOR_RGB1
-                tex.rgb2 = OOD_FLOOR_RGB2
+                tex.rgb1, tex.rgb2 = OOD_FLOOR
             return arena
 
         def initialize_episode(self) -> None:

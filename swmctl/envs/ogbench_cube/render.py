@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from swmctl.envs.ogbench_cube.env import CAMERA, IMAGE_SIZE, make_cube_env
+from swmctl.envs.ogbench_cube.floor import DEFAULT_FLOOR, OOD_FLOOR, FloorColours, recolour_checker
 from swmctl.envs.ogbench_cube.gl import gl_errors, import_mujoco
 
 HIDDEN_GROUP = 5
@@ -52,7 +53,30 @@ class FrameRenderer:
             self.model.vis.quality.offsamples = 0
         with gl_errors():
             self.renderer = mujoco.Renderer(self.model, height=size, width=size)
+        self._tex = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_TEXTURE, "grid")
+        adr, h, w = self.model.tex_adr[self._tex], self.model.tex_height[self._tex], self.model.tex_width[self._tex]
+        self._tex_slice = slice(adr, adr + h * w * 3)
+        self._tex_shape = (h, w, 3)
+        self._base_floor = OOD_FLOOR if ood else DEFAULT_FLOOR
+        self._base_texture = self._texture().copy()
+        self.floor: FloorColours = self._base_floor
         self.setup_s = time.perf_counter() - t0
+
+    def _texture(self) -> np.ndarray:
+        return self.model.tex_data[self._tex_slice].reshape(self._tex_shape)
+
+    def set_floor(self, colours: FloorColours | None) -> None:
+        """Render on a floor of these two checker colours from now on (None: the variant's own)."""
+        colours = self._base_floor if colours is None else colours
+        if colours == self.floor:
+            return
+        texture = self._base_texture if colours == self._base_floor else \
+            recolour_checker(self._base_texture, self._base_floor, colours)
+        self.model.tex_data[self._tex_slice] = texture.reshape(-1)
+        with gl_errors():  # the texture lives on the GPU side too: upload the new one
+            self.renderer._gl_context.make_current()
+            self.mujoco.mjr_uploadTexture(self.model, self.renderer._mjr_context, self._tex)
+        self.floor = colours
 
     def render(self, qpos: np.ndarray, qvel: np.ndarray | None = None) -> np.ndarray:
         d = self.data
@@ -62,8 +86,13 @@ class FrameRenderer:
         self.renderer.update_scene(d, camera=CAMERA, scene_option=self.option)
         return self.renderer.render().copy()
 
-    def render_many(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-        return np.stack([self.render(q, v) for q, v in zip(qpos, qvel)])
+    def render_many(self, qpos: np.ndarray, qvel: np.ndarray, floor: FloorColours | None = None) -> np.ndarray:
+        """Frames of the states; on ``floor`` when given (the renderer goes back to its own after)."""
+        self.set_floor(floor)
+        try:
+            return np.stack([self.render(q, v) for q, v in zip(qpos, qvel)])
+        finally:
+            self.set_floor(None)
 
     def close(self) -> None:
         self.renderer.close()
@@ -81,6 +110,7 @@ def get_renderer(ood: bool = False, fast: bool = True, size: int = IMAGE_SIZE) -
     return r
 
 
-def render_states(states: dict[str, Any], ood: bool = False, fast: bool = True, size: int = IMAGE_SIZE) -> np.ndarray:
-    """Re-render an episode's frames from its stored ``qpos``/``qvel``."""
-    return get_renderer(ood, fast, size).render_many(states["qpos"], states["qvel"])
+def render_states(states: dict[str, Any], ood: bool = False, fast: bool = True, size: int = IMAGE_SIZE,
+                  floor: FloorColours | None = None) -> np.ndarray:
+    """Re-render an episode's frames from its stored ``qpos``/``qvel`` (on ``floor`` when given)."""
+    return get_renderer(ood, fast, size).render_many(states["qpos"], states["qvel"], floor=floor)

@@ -41,6 +41,7 @@ from swmctl.envs.ogbench_cube.env import (
     PHYSICS_TIMESTEP,
     make_cube_env,
 )
+from swmctl.envs.ogbench_cube.floor import FLOORS, FloorColours, random_floor
 from swmctl.envs.ogbench_cube.oracles import DEFAULT_NOISE_SCALE, DEFAULT_RANDOM_PROB, make_policy
 from swmctl.envs.ogbench_cube.tasks import CUBE_NAMES, Task, parse_task
 from swmctl.errors import SwmctlError
@@ -75,6 +76,16 @@ def _inline_env(ood: bool) -> Any:
             env.reset(seed=0)  # creates the GL context
         _INLINE_ENVS[ood] = env
     return env
+
+
+def background(cfg: CollectConfig) -> str:
+    """The floor of a (checked) config's episodes: default | ood | random (one colour per episode)."""
+    return "ood" if cfg.ood else cfg.extra.get("floor", "default")
+
+
+def episode_floor(cfg: CollectConfig, seed: int) -> FloorColours | None:
+    """The checker colours of episode ``seed``'s floor when they are its own (``--random-floor``)."""
+    return random_floor(seed) if cfg.extra.get("floor") == "random" else None
 
 
 def sub_policy(policy: str, seed: int) -> str:
@@ -127,12 +138,23 @@ class OGBenchCubeWorld:
         if steps < 1:
             raise SwmctlError(f"--max-steps must be >= 1, got {steps}")
         extra = dict(cfg.extra)
-        unknown = set(extra) - {"render"}
+        unknown = set(extra) - {"render", "floor"}
         if unknown:
-            raise SwmctlError(f"unknown ogbench option(s) {sorted(unknown)}: the only one is 'render'")
+            raise SwmctlError(f"unknown ogbench option(s) {sorted(unknown)}: the options are 'render' and 'floor'")
         extra.setdefault("render", "replay")
         if extra["render"] not in RENDER_MODES:
             raise SwmctlError(f"unknown render mode {extra['render']!r}: choose one of {', '.join(RENDER_MODES)}")
+        floor = extra.get("floor", "default")
+        if floor not in FLOORS:
+            raise SwmctlError(f"unknown floor {floor!r}: choose one of {', '.join(FLOORS)}")
+        if floor == "random":
+            if cfg.ood:
+                raise SwmctlError("--random-floor and --ood exclude each other: the OOD floor is the test colour "
+                                  "that random floors hold out")
+            if extra["render"] == "inline":
+                raise SwmctlError("--random-floor needs a replay render mode (frames are rendered from the states)")
+        else:
+            extra.pop("floor", None)  # the default is left out, so older manifests still match
         return replace(cfg, task=task, noise_scale=noise, random_prob=rand, max_steps=steps, extra=extra)
 
     def collect_episode(self, cfg: CollectConfig, seed: int, proposer: Any = None) -> tuple[Episode, EpisodeTimings]:
@@ -160,20 +182,24 @@ class OGBenchCubeWorld:
         timings.physics = sim.seconds - render_s
         states, success = sim.states, sim.success
 
-        if sim.frames:  # rendered while simulating (inline mode, or a base-policy trunk)
+        floor = episode_floor(cfg, seed)
+        if sim.frames and floor is None:  # rendered while simulating (inline mode, or a base-policy trunk)
             rgb = np.stack(sim.frames).astype(np.uint8)
             timings.render = render_s
-        else:
+        else:  # a base policy read its frames on the default floor; the episode's are on its own
             t1 = time.perf_counter()
-            rgb = get_renderer(cfg.ood, fast=(mode == "replay"), size=IMAGE_SIZE).render_many(states["qpos"], states["qvel"])
-            timings.render = time.perf_counter() - t1
+            rgb = get_renderer(cfg.ood, fast=(mode == "replay"), size=IMAGE_SIZE).render_many(
+                states["qpos"], states["qvel"], floor=floor)
+            timings.render = render_s + time.perf_counter() - t1
         first = int(np.argmax(success)) if success.any() else -1
         attrs: dict[str, Any] = {
             "env": "ogbench", "seed": int(seed), "policy": cfg.policy, "sub_policy": policy_name, "task": cfg.task,
             "success": bool(success.any()), "success_step": first, "cube_names": list(CUBE_NAMES),
-            "background": "ood" if cfg.ood else "default", "ood": bool(cfg.ood),
+            "background": background(cfg), "ood": bool(cfg.ood),
             "control_hz": round(1.0 / CONTROL_TIMESTEP), "render": mode,
         }
+        if floor is not None:
+            attrs["floor_rgb"] = [list(c) for c in floor]
         if policy_name == "noisy":
             attrs["noise_xi"] = float(getattr(sim.policy, "xi", 0.0))
         if proposer is not None:
@@ -211,7 +237,7 @@ class OGBenchCubeWorld:
                 "physics_timestep": PHYSICS_TIMESTEP, "control_timestep": CONTROL_TIMESTEP,
                 "physics_steps_per_action": round(CONTROL_TIMESTEP / PHYSICS_TIMESTEP),
                 "image_size": IMAGE_SIZE, "camera": CAMERA, "cube_names": list(CUBE_NAMES),
-                "background": "ood" if cfg.ood else "default", "render": cfg.extra["render"],
+                "background": background(cfg), "render": cfg.extra["render"],
                 "action": ["dx", "dy", "dz", "dyaw", "gripper(+1 closes)"],
                 "action_scale": [0.05, 0.05, 0.05, 0.3, 1.0],
             },
