@@ -20,7 +20,10 @@ point's branches are then the base's own samples.
 
 ``cfg.extra``: ``{"render": "replay"}`` (default: replay with shadows off, the arm links hidden
 and no MSAA), ``"replay_full"`` (replay with OGBench's default visuals) or ``"inline"`` (OGBench's
-visual env, rendering while it steps: the slow baseline of the benchmark).
+visual env, rendering while it steps: the slow baseline of the benchmark); ``{"floor": "random"}``
+(``--random-floor``): each episode's frames on a floor of its own colour (:mod:`floor`). A base
+policy driving the trunk still reads frames on the default floor, the one it was trained on; the
+stored frames are rendered again on the episode's floor.
 """
 
 from __future__ import annotations
