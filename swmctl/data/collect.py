@@ -96,7 +96,7 @@ def _worker_init() -> None:
 
 
 def _run_one(job: tuple[dict[str, Any], int, str]) -> dict[str, Any]:
-    cfg_dict, seed, staging = job
+    cfg_dict, seed, out = job
     cfg = CollectConfig.from_dict(cfg_dict)
     world = _WORLD_CACHE.get(cfg.env)
     if world is None:
@@ -104,7 +104,7 @@ def _run_one(job: tuple[dict[str, Any], int, str]) -> dict[str, Any]:
     proposer = _proposer(cfg)
     ep, timings = (world.collect_episode(cfg, seed, proposer=proposer) if proposer is not None
                    else world.collect_episode(cfg, seed))
-    write_episode_file(Path(staging) / f"ep_{seed:07d}.hdf5", ep)
+    write_episode_file(staged_episode(Path(out), seed), ep)
     return {"seed": seed, "success": bool(ep.attrs.get("success", False)), "steps": ep.num_steps,
             "total": timings.total, "render": timings.render, "physics": timings.physics,
             "branches": len(ep.branches) if ep.branches is not None else 0,
@@ -114,7 +114,7 @@ def _run_one(job: tuple[dict[str, Any], int, str]) -> dict[str, Any]:
 # --- parent side -------------------------------------------------------------------------------
 
 
-def recover_staging(out: Path, manifest: dict[str, Any]) -> dict[int, Path]:
+def _recover(out: Path, manifest: dict[str, Any]) -> dict[int, Path]:
     """Bring the folder to a consistent state after a crash; return staged episodes by seed."""
     listed = {s["file"] for s in manifest["shards"]}
     for p in out.iterdir():
@@ -136,7 +136,7 @@ def recover_staging(out: Path, manifest: dict[str, Any]) -> dict[int, Path]:
     return staged
 
 
-def pack_staged(out: Path, manifest: dict[str, Any], files: list[Path], env_meta: dict[str, Any]) -> None:
+def _pack(out: Path, manifest: dict[str, Any], files: list[Path], env_meta: dict[str, Any]) -> None:
     name = f"shard_{len(manifest['shards']):05d}.hdf5"
     files = sorted(files)
     packed = assemble_shard(out / name, files, env_meta)
@@ -153,11 +153,34 @@ def pack_staged(out: Path, manifest: dict[str, Any], files: list[Path], env_meta
         p.unlink(missing_ok=True)
 
 
-def pack_rest(out: Path, manifest: dict[str, Any], pending: list[Path], env_meta: dict[str, Any],
-              episodes_per_shard: int) -> None:
-    """Pack every staged episode in ``pending`` (and empty it), ``episodes_per_shard`` a shard."""
-    while pending:
-        pack_staged(out, manifest, pending[:episodes_per_shard], env_meta)
+def staged_episode(out: Path, seed: int) -> Path:
+    """Where a finished episode waits in ``out``'s staging folder until it is packed."""
+    return out / STAGING / f"ep_{seed:07d}.hdf5"
+
+
+def open_collection(out: Path, cfg: CollectConfig) -> tuple[dict[str, Any], dict[int, Path]]:
+    """Create ``out`` for ``cfg``'s episodes, or reopen it after checking that it holds the same
+    collection, and recover its staging after a crash: (the manifest, staged episodes by seed)."""
+    check_out_folder(out, "collection")
+    (out / STAGING).mkdir(parents=True, exist_ok=True)
+    if (out / MANIFEST).exists():
+        manifest = load_manifest(out)
+        if manifest.get("config") != cfg.to_dict():
+            raise SwmctlError(f"{out} already holds a different collection ({config_difference(manifest['config'], cfg)}); "
+                              "use another --out")
+    else:
+        refuse_foreign_shards(out)  # shards without a manifest are not this run's: never delete them
+        manifest = new_manifest(cfg.to_dict())
+        save_manifest(out, manifest)
+    return manifest, _recover(out, manifest)
+
+
+def pack_pending(out: Path, manifest: dict[str, Any], pending: list[Path], env_meta: dict[str, Any],
+                 episodes_per_shard: int, rest: bool = False) -> None:
+    """Pack the staged episodes of ``pending`` (removing them from it), ``episodes_per_shard`` a
+    shard: the full shards only, or with ``rest`` every one (a last, smaller shard)."""
+    while len(pending) >= episodes_per_shard or (rest and pending):
+        _pack(out, manifest, pending[:episodes_per_shard], env_meta)
         del pending[:episodes_per_shard]
 
 
@@ -200,20 +223,8 @@ def collect(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SwmctlError(f"--out {out} exists and is not a folder")
-    check_out_folder(out, "collection")
-    (out / STAGING).mkdir(parents=True, exist_ok=True)
-    mpath = out / MANIFEST
-    if mpath.exists():
-        manifest = load_manifest(out)
-        if manifest.get("config") != cfg.to_dict():
-            raise SwmctlError(f"{out} already holds a different collection ({config_difference(manifest['config'], cfg)}); "
-                              "use another --out")
-    else:
-        refuse_foreign_shards(out)  # shards without a manifest are not this run's: never delete them
-        manifest = new_manifest(cfg.to_dict())
-        save_manifest(out, manifest)
+    manifest, staged = open_collection(out, cfg)
     env_meta = get_world(cfg.env).env_meta(cfg)
-    staged = recover_staging(out, manifest)
 
     done = {int(s) for s in manifest["episodes"]} | set(staged)
     todo = [s for s in seeds if s not in done]
@@ -233,14 +244,12 @@ def collect(
         report.branch_s += res.get("branch_s", 0.0)
         report.seed_success[res["seed"]] = res["success"]
         report.wall_s = time.perf_counter() - t0
-        pending.append(out / STAGING / f"ep_{res['seed']:07d}.hdf5")
-        if len(pending) >= episodes_per_shard:
-            pack_staged(out, manifest, pending[:episodes_per_shard], env_meta)
-            del pending[:episodes_per_shard]
+        pending.append(staged_episode(out, res["seed"]))
+        pack_pending(out, manifest, pending, env_meta, episodes_per_shard)
         if on_episode is not None:
             on_episode(res, report)
 
-    jobs = [(cfg.to_dict(), s, str(out / STAGING)) for s in todo]
+    jobs = [(cfg.to_dict(), s, str(out)) for s in todo]
     pool = None
     try:
         if workers == 1 or len(jobs) <= 1:
@@ -262,6 +271,6 @@ def collect(
     # Pack what is left so a finished run leaves no staging files. After an interrupt the
     # staged episodes are kept as they are; the next run packs them.
     if not report.interrupted:
-        pack_rest(out, manifest, pending, env_meta, episodes_per_shard)
+        pack_pending(out, manifest, pending, env_meta, episodes_per_shard, rest=True)
     report.wall_s = time.perf_counter() - t0
     return report

@@ -17,13 +17,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
-from swmctl.data.collect import pack_rest, pack_staged, recover_staging
-from swmctl.data.collect_checks import config_difference, refuse_foreign_shards
+from swmctl.data.collect import open_collection, pack_pending, staged_episode
 from swmctl.data.manifest import load_manifest
-from swmctl.data.store import MANIFEST, STAGING, TrajectoryStore, new_manifest, save_manifest, write_episode_file
+from swmctl.data.store import MANIFEST, TrajectoryStore, write_episode_file
 from swmctl.envs import CollectConfig, get_world
 from swmctl.errors import SwmctlError
-from swmctl.utils.outdirs import check_out_folder
 
 
 @dataclass
@@ -61,19 +59,8 @@ def rerender_random_floors(src: str | os.PathLike, out: str | os.PathLike, episo
     if src.resolve() == out.resolve():
         raise SwmctlError("--out must be another folder than the source collection")
     cfg = random_floor_config(CollectConfig.from_dict(load_manifest(src)["config"]))
-    check_out_folder(out, "collection")
-    (out / STAGING).mkdir(parents=True, exist_ok=True)
-    if (out / MANIFEST).exists():
-        manifest = load_manifest(out)
-        if manifest.get("config") != cfg.to_dict():
-            raise SwmctlError(f"{out} already holds a different collection ({config_difference(manifest['config'], cfg)}); "
-                              "use another --out")
-    else:
-        refuse_foreign_shards(out)
-        manifest = new_manifest(cfg.to_dict())
-        save_manifest(out, manifest)
+    manifest, staged = open_collection(out, cfg)
     env_meta = get_world("ogbench").env_meta(cfg)
-    staged = recover_staging(out, manifest)
     pending = list(staged.values())
     fast = cfg.extra["render"] == "replay"
     t0 = time.perf_counter()
@@ -87,18 +74,16 @@ def rerender_random_floors(src: str | os.PathLike, out: str | os.PathLike, episo
                 floor = episode_floor(cfg, seed)
                 ep.rgb = render_states(ep.states, ood=False, fast=fast, size=ep.rgb.shape[1], floor=floor)
                 ep.attrs.update(background=background(cfg), floor_rgb=[list(c) for c in floor])
-                write_episode_file(out / STAGING / f"ep_{seed:07d}.hdf5", ep)
-                pending.append(out / STAGING / f"ep_{seed:07d}.hdf5")
+                write_episode_file(staged_episode(out, seed), ep)
+                pending.append(staged_episode(out, seed))
                 report.rendered += 1
                 report.frames += len(ep.rgb)
-                if len(pending) >= episodes_per_shard:
-                    pack_staged(out, manifest, pending[:episodes_per_shard], env_meta)
-                    del pending[:episodes_per_shard]
+                pack_pending(out, manifest, pending, env_meta, episodes_per_shard)
                 if on_episode is not None:
                     on_episode(seed)
         except KeyboardInterrupt:  # finished episodes are staged; the next run packs them
             report.interrupted = True
     if not report.interrupted:
-        pack_rest(out, manifest, pending, env_meta, episodes_per_shard)
+        pack_pending(out, manifest, pending, env_meta, episodes_per_shard, rest=True)
     report.wall_s = time.perf_counter() - t0
     return report
