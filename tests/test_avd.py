@@ -61,18 +61,20 @@ def oracle_output(kind: str, x: torch.Tensor, d0: torch.Tensor, abar: torch.Tens
     return {"epsilon": eps, "sample": d0, "v_prediction": abar.sqrt() * eps - (1 - abar).sqrt() * d0}[kind]
 
 
-@pytest.mark.parametrize("target", ["residual", "frame"])
+@pytest.mark.parametrize("target,gain", [("residual", 1.0), ("residual", 16.0), ("frame", 1.0)])
 @pytest.mark.parametrize("kind", ["v_prediction", "epsilon", "sample"])
-def test_oracle_noise_model_gives_back_the_frame(target, kind):
+def test_oracle_noise_model_gives_back_the_frame(target, gain, kind):
     torch.manual_seed(0)
     model = AVDModel.build(AVDConfig.from_dict({**AVDConfig().to_dict(), **TINY_AVD, "target": target,
-                                                "prediction_type": kind}))
+                                                "prediction_type": kind, "residual_gain": gain}))
     rng = np.random.default_rng(0)
     frame = rng.integers(0, 256, (1, 48, 80, 3), dtype=np.uint8)
     context = to_unit(torch.from_numpy(rng.integers(0, 256, (1, 48, 80, 3), dtype=np.uint8)))
     x0 = to_unit(torch.from_numpy(frame))
     d0 = model.to_target(context, x0)  # what is diffused: the change from the context, or the frame
-    assert torch.equal(d0, (x0 - context) / 2 if target == "residual" else x0)
+    # the residual is amplified by the gain, and the sampler's clipping range with it
+    torch.testing.assert_close(d0, (x0 - context) / 2 * gain if target == "residual" else x0, atol=0, rtol=0)
+    assert model.inference_scheduler.config.clip_sample_range == (gain if target == "residual" else 1.0)
     abar = model.inference_scheduler.alphas_cumprod
     out = model.denoise(context, torch.zeros(1, 4, 2), torch.Generator().manual_seed(1),
                         model_fn=lambda x, t: oracle_output(kind, x, d0, abar[t]))
@@ -118,12 +120,16 @@ def test_residual_model_that_predicts_no_change_copies_the_frame_and_v1_checkpoi
     model.save(tmp_path / "m")
     meta = json.loads((tmp_path / "m" / "config.json").read_text())
     assert meta["version"] == 2 and meta["target"] == "residual" and meta["prediction_type"] == "v_prediction"
+    del meta["residual_gain"]  # a version-2 checkpoint written before the gain existed: gain 1
+    (tmp_path / "m" / "config.json").write_text(json.dumps(meta))
+    assert AVDModel.load(tmp_path / "m").config.residual_gain == 1.0
     del meta["target"], meta["prediction_type"]
     meta["version"] = 1  # a checkpoint written before the fields existed diffused the frame, epsilon
     (tmp_path / "m" / "config.json").write_text(json.dumps(meta))
     back = AVDModel.load(tmp_path / "m").config
     assert (back.target, back.prediction_type) == ("frame", "epsilon")
-    for bad, match in (({"target": "flow"}, "target must be one of"), ({"prediction_type": "x"}, "prediction_type")):
+    for bad, match in (({"target": "flow"}, "target must be one of"), ({"prediction_type": "x"}, "prediction_type"),
+                       ({"residual_gain": 0}, "residual_gain must be in"), ({"residual_gain": "2"}, "residual_gain must be in")):
         with pytest.raises(SwmctlError, match=match):
             AVDConfig.from_dict({**AVDConfig().to_dict(), **bad}).check()
 

@@ -46,6 +46,13 @@ class AVDConfig:
     # sampling, so a model that has learnt nothing yet predicts "no change" rather than noise
     # (most pixels do not move in a chunk); "frame" = the future frame itself (version-1 checkpoints)
     target: str = "residual"
+    # the residual is multiplied by this before it is diffused (and the sampler clips at +-gain).
+    # Diffusion's noise has unit variance, so a network's relative error in its output becomes an
+    # absolute error of the diffused quantity: a target much smaller than the noise is predicted
+    # with a floor of error that copying the frame does not have. OGBench's frames change little
+    # in 16 actions (repeating the current frame scores 48.8 dB at 56x56, LangTable's 24.5 dB), so
+    # OGBench wants a gain > 1 (docs/baselines.md); 1 is the version-2 behaviour.
+    residual_gain: float = 1.0
     # what the network predicts (diffusers' prediction_type). Not "epsilon": the first of a few
     # trailing DDIM steps starts at alpha_bar = 2.4e-7 (t = 99, squared cosine), where the frame
     # implied by a predicted noise is divided by sqrt(alpha_bar) = 5e-4, so any error in it is
@@ -58,6 +65,8 @@ class AVDConfig:
         if self.prediction_type not in PREDICTION_TYPES:
             raise SwmctlError(f"prediction_type must be one of {', '.join(PREDICTION_TYPES)}, "
                               f"got {self.prediction_type!r}")
+        if not (isinstance(self.residual_gain, (int, float)) and 0 < self.residual_gain <= 1000):
+            raise SwmctlError(f"residual_gain must be in (0, 1000], got {self.residual_gain!r}")
         if self.chunk < 1 or self.action_dim < 1 or self.blocks < 1 or not self.channels:
             raise SwmctlError("chunk, action_dim, blocks and channels must be >= 1")
         for c in self.channels:

@@ -53,8 +53,9 @@ class AVDModel:
         config.check()
         self.network, self.config, self.info = network, config, dict(info or {})
         # the policy's scheduler factories read only the step counts and the beta schedule
-        self.train_scheduler = make_train_scheduler(config, config.prediction_type)  # type: ignore[arg-type]
-        self.inference_scheduler = make_inference_scheduler(config, config.prediction_type)  # type: ignore[arg-type]
+        clip = self.target_range
+        self.train_scheduler = make_train_scheduler(config, config.prediction_type, clip)  # type: ignore[arg-type]
+        self.inference_scheduler = make_inference_scheduler(config, config.prediction_type, clip)  # type: ignore[arg-type]
 
     @classmethod
     def build(cls, config: AVDConfig) -> "AVDModel":
@@ -89,13 +90,22 @@ class AVDModel:
             raise SwmctlError("actions contain NaN or infinite values")
 
     # -- what is diffused ----------------------------------------------------------------------------
+    @property
+    def target_range(self) -> float:
+        """The diffused quantity lies in [-range, range]: the sampler clips there."""
+        return float(self.config.residual_gain) if self.config.target == "residual" else 1.0
+
     def to_target(self, context: torch.Tensor, frame: torch.Tensor) -> torch.Tensor:
         """The diffused quantity for a future ``frame`` given ``context`` (both in [-1, 1])."""
-        return (frame - context) / 2 if self.config.target == "residual" else frame
+        if self.config.target == "residual":
+            return (frame - context) * (self.config.residual_gain / 2)
+        return frame
 
     def from_target(self, context: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         """The future frame in [-1, 1] from a sampled diffused quantity ``x``."""
-        return (context + 2 * x if self.config.target == "residual" else x).clamp(-1, 1)
+        if self.config.target == "residual":
+            return (context + x * (2 / self.config.residual_gain)).clamp(-1, 1)
+        return x.clamp(-1, 1)
 
     # -- training ----------------------------------------------------------------------------------
     def loss(self, context: torch.Tensor, target: torch.Tensor, actions: torch.Tensor,
@@ -123,7 +133,8 @@ class AVDModel:
                 return self.network(x, t, context, actions)
         h, w = self.config.image_size
         x = torch.randn((len(actions), 3, h, w), generator=generator).to(self.device)
-        return self.from_target(context, ddim_sample(model_fn, x, self.inference_scheduler).clamp(-1, 1))
+        r = self.target_range
+        return self.from_target(context, ddim_sample(model_fn, x, self.inference_scheduler).clamp(-r, r))
 
     @torch.no_grad()
     def predict_unit(self, frame: np.ndarray, actions: torch.Tensor | np.ndarray,
@@ -200,7 +211,7 @@ def model_card(model: AVDModel, info: Mapping[str, Any]) -> str:
              f"from the current frame, at {c.image_size[0]}x{c.image_size[1]} (upsampled for the world model)",
              f"- pixel U-Net {list(c.channels)}, {c.blocks} residual blocks per level, no attention, actions and the "
              f"diffusion step through adaptive GroupNorm; {model.num_parameters() / 1e6:.2f} M parameters",
-             f"- diffusion of the {'change from the current frame' if c.target == 'residual' else 'future frame'}: "
+             f"- diffusion of the {f'change from the current frame (x {c.residual_gain:g})' if c.target == 'residual' else 'future frame'}: "
              f"DDPM {c.num_train_timesteps} steps ({c.beta_schedule}, {c.prediction_type}), DDIM "
              f"{c.num_inference_steps} steps to predict",
              "- load: `swmctl.avd.model.AVDModel.load(path)`; `predict(frame, actions, generator, camera_size=True)`"]

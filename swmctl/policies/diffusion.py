@@ -43,18 +43,20 @@ StateLike = Mapping[str, Any] | np.ndarray | Sequence[float]
 
 
 # --- schedulers -----------------------------------------------------------------------------------
-def make_train_scheduler(cfg: PolicyConfig, prediction_type: str = "epsilon") -> DDPMScheduler:
+def make_train_scheduler(cfg: PolicyConfig, prediction_type: str = "epsilon", clip_range: float = 1.0) -> DDPMScheduler:
     return DDPMScheduler(num_train_timesteps=cfg.num_train_timesteps, beta_schedule=cfg.beta_schedule,
-                         clip_sample=True, prediction_type=prediction_type, variance_type="fixed_small")
+                         clip_sample=True, clip_sample_range=clip_range, prediction_type=prediction_type,
+                         variance_type="fixed_small")
 
 
-def make_inference_scheduler(cfg: PolicyConfig, prediction_type: str = "epsilon") -> DDIMScheduler:
+def make_inference_scheduler(cfg: PolicyConfig, prediction_type: str = "epsilon",
+                             clip_range: float = 1.0) -> DDIMScheduler:
     """DDIM over the training betas. "trailing" spacing starts at the last training step
     (99, 89, ..., 9 for 10 of 100) so sampling begins from the pure-noise level it was trained
     on; diffusers' default "leading" spacing would start at 90."""
     sched = DDIMScheduler(num_train_timesteps=cfg.num_train_timesteps, beta_schedule=cfg.beta_schedule,
-                          clip_sample=True, set_alpha_to_one=True, prediction_type=prediction_type,
-                          timestep_spacing="trailing")
+                          clip_sample=True, clip_sample_range=clip_range, set_alpha_to_one=True,
+                          prediction_type=prediction_type, timestep_spacing="trailing")
     sched.set_timesteps(cfg.num_inference_steps)
     return sched
 
