@@ -295,7 +295,7 @@ def eval_cmd(
                                 "best of 8 samples; OGBench, the best of 16 unrefined (select); the planners "
                                 "measured best, docs/base-policy.md; the paper's setting: --planner gradient "
                                 "--proposals 1. Without a base policy: MPPI."),
-    avd: Optional[Path] = typer.Option(None, help="--planner avd: the video-diffusion run ('swmctl train --kind avd')."),
+    avd: Optional[Path] = typer.Option(None, help="--planner avd: the video-diffusion run ('swmctl train --kind avd'); default: the one shipped for the world, where one is."),
     seeds: str = typer.Option("6000-6049", help="Evaluation seeds, e.g. 6000-6049."),
     ood: bool = typer.Option(False, "--ood", help="Out-of-distribution variant (LangTable: the OOD block set; "
                              "OGBench: the new floor colour)."),

@@ -1,6 +1,7 @@
 """AVD baseline: oracle denoising, persistence, training, the avd planner's value, input errors."""
 
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -221,6 +222,24 @@ def test_avd_planner_plans_in_bounds_and_saves_strips(tmp_path):
     import imageio.v2 as imageio
 
     assert imageio.imread(strips[0]).shape == (180, 324 + 320, 3)
+
+
+def test_eval_takes_the_shipped_avd_of_the_world_unless_told(tmp_path, monkeypatch):
+    from swmctl.pretrained import avd_path, shipped
+
+    monkeypatch.setenv("SWMCTL_PRETRAINED", str(tmp_path / "pretrained"))
+    assert avd_path("langtable") is None
+    with pytest.raises(SwmctlError, match="no AVD baseline is shipped for langtable"):
+        eval_settings(None, {}, tmp_path, "langtable")
+    tiny_avd().save(tmp_path / "pretrained" / "avd_langtable")
+    got = eval_settings(None, {}, tmp_path / "ev", "langtable")
+    assert Path(got["avd"]) == tmp_path / "pretrained" / "avd_langtable"
+    assert got["strips_dir"] == str(tmp_path / "ev" / "avd_strips")
+    assert [(s.kind, s.world) for s in shipped()] == [("AVD baseline", "langtable")]
+    tiny_avd().save(tmp_path / "mine")  # --avd wins over the shipped one
+    assert Path(eval_settings(tmp_path / "mine", {}, tmp_path, "langtable")["avd"]) == tmp_path / "mine"
+    with pytest.raises(SwmctlError, match="no AVD baseline is shipped for ogbench"):
+        eval_settings(None, {}, tmp_path, "ogbench")
 
 
 def test_bad_inputs_are_one_line_errors(tmp_path):

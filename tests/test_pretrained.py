@@ -137,6 +137,10 @@ def test_the_shipped_models_fit_and_load():
 
     for folder in sorted(PACKAGE_ROOT.glob("policy_*")):
         assert DiffusionPolicy.load(folder).config.task == folder.name[len("policy_"):]
+    from swmctl.avd.model import AVDModel
+
+    for folder in sorted(PACKAGE_ROOT.glob("avd_*")):
+        assert AVDModel.load(folder).config.world == folder.name[len("avd_"):]
 
 
 def test_default_objective_is_the_papers_for_gradient_over_base_policies_unless_told():

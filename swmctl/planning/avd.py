@@ -113,12 +113,17 @@ class AVDPlanner(MPPIPlanner):
         return path
 
 
-def eval_settings(avd: Path | None, settings: dict[str, Any], out: Path) -> dict[str, Any]:
-    """``swmctl eval --planner avd`` settings: the resolved AVD checkpoint and the strips folder."""
+def eval_settings(avd: Path | None, settings: dict[str, Any], out: Path, world: str | None = None) -> dict[str, Any]:
+    """``swmctl eval --planner avd`` settings: the resolved AVD checkpoint (``--avd``, else the
+    setting, else the one shipped for ``world``) and the strips folder."""
     from swmctl.avd.model import resolve_avd_checkpoint
+    from swmctl.pretrained import avd_path
 
     path = avd if avd is not None else settings.get("avd")
+    if path is None and world is not None:
+        path = avd_path(world)
     if path is None:
-        raise SwmctlError("--planner avd needs --avd AVD_RUN ('swmctl train --kind avd')")
+        raise SwmctlError(f"--planner avd needs --avd AVD_RUN ('swmctl train --kind avd'): "
+                          f"no AVD baseline is shipped for {world or 'this world'}")
     return {**settings, "avd": str(resolve_avd_checkpoint(path)),
             "strips_dir": str(settings.get("strips_dir", Path(out) / "avd_strips"))}

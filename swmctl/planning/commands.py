@@ -290,7 +290,7 @@ def run_eval(req: EvalRequest) -> dict[str, Any]:
         if name == "avd":
             from swmctl.planning.avd import eval_settings
 
-            chosen = eval_settings(req.avd, chosen, out)
+            chosen = eval_settings(req.avd, chosen, out, world)
         get_planner(name, **chosen)  # validate before any worker starts
     cfg = EvalConfig(world=world, task=req.task, seeds=tuple(seed_list), model=str(ckpt) if ckpt else None,
                      policy=str(policy) if policy else None, subgoal_policies=subgoal_policies,

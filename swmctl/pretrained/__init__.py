@@ -5,7 +5,9 @@ from the task name (``plan``, ``eval``) or the image size (``ask``: 180x320 is a
 camera frame, 224x224 an OGBench one), and the checkpoint from this folder:
 
 - ``swm_<world>/``: the embedded world model of each world;
-- ``policy_<task>/``: the base diffusion policy of a task, where one is shipped.
+- ``policy_<task>/``: the base diffusion policy of a task, where one is shipped;
+- ``avd_<world>/``: the video-diffusion (AVD) baseline of a world, where one is shipped
+  (``swmctl eval --planner avd`` without ``--avd``).
 
 Each is an ordinary checkpoint folder (safetensors weights, config.json, a README.md model card
 with its data, training time and measured numbers), loaded with the same code as a user's own
@@ -37,7 +39,7 @@ CAMERA_SIZES: dict[tuple[int, int], str] = {(180, 320): "langtable", (224, 224):
 class Shipped:
     """One shipped checkpoint: what it is and where it lies."""
 
-    kind: str  # "world model" | "base policy"
+    kind: str  # "world model" | "base policy" | "AVD baseline"
     world: str
     task: str | None  # the policy's task; None for a world model
     path: Path
@@ -56,6 +58,12 @@ def world_model_path(world: str) -> Path | None:
 def policy_path(task: str) -> Path | None:
     """The shipped base policy of ``task``, or None if none is shipped for it."""
     folder = root() / f"policy_{task}"
+    return folder if _is_checkpoint(folder) else None
+
+
+def avd_path(world: str) -> Path | None:
+    """The shipped AVD baseline of ``world``, or None if none is shipped."""
+    folder = root() / f"avd_{world}"
     return folder if _is_checkpoint(folder) else None
 
 
@@ -108,8 +116,11 @@ def shipped() -> list[Shipped]:
         if _is_checkpoint(folder):
             task = folder.name[len("policy_"):]
             out.append(Shipped("base policy", world_of_task(task), task, folder))
+    for folder in sorted(root().glob("avd_*")):
+        if _is_checkpoint(folder):
+            out.append(Shipped("AVD baseline", folder.name[len("avd_"):], None, folder))
     return out
 
 
-__all__ = ["CAMERA_SIZES", "PACKAGE_ROOT", "Shipped", "default_world_model", "policy_path", "root", "shipped", "world_model_path",
+__all__ = ["CAMERA_SIZES", "PACKAGE_ROOT", "Shipped", "avd_path", "default_world_model", "policy_path", "root", "shipped", "world_model_path",
            "world_of_image", "world_of_task"]
