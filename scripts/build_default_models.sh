@@ -116,6 +116,8 @@ ogbench_lane() {
     swmctl collect --env ogbench --policy expert --task $t --seeds 0-299 --out og_expert_$t
     swmctl train --kind policy --data og_expert_$t --task $t --out og_policy_$t --config "$CFG/policy_ogbench.yaml"
   done
+  # the AVD baseline (docs/baselines.md "The OGBench AVD"): the stacking base's demonstrations
+  swmctl train --kind avd --data og_expert_stack_blue_yellow --out og_avd --config "$CFG/avd_ogbench.yaml"
   # second stage: branches of the two bases' own samples plus fresh expert / mix branch data, fine-tuned
   # (docs/world-model.md "OGBench: branches of the stacking bases, fine-tuned"; held out: 25-29, 125-129)
   swmctl collect --env ogbench --policy diffusion --policy-run og_policy_stack_blue_yellow --task stack_blue_yellow \
@@ -173,4 +175,6 @@ $SHIP lt_policy_push_red_moon_to_blue_cube/best policy_push_red_moon_to_blue_cub
     --note "data: 1,800 expert demonstrations (seeds 0-1799); training: scripts/defaults/policy_langtable.yaml, 45 minutes"
 $SHIP og_policy_stack_blue_yellow/best policy_stack_blue_yellow --eval eval_og_policy \
     --note "data: 300 expert demonstrations (seeds 0-299); training: scripts/defaults/policy_ogbench.yaml, 12,000 steps (83 minutes on one thread beside two other jobs)"
+$SHIP og_avd/last avd_ogbench \
+    --note "data: 300 expert stack_blue_yellow demonstrations (seeds 0-299, 8 held out); training: scripts/defaults/avd_ogbench.yaml, 45 minutes on one thread"
 du -sh "$HERE/../swmctl/pretrained"

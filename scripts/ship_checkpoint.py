@@ -20,6 +20,10 @@ from swmctl.pretrained import PACKAGE_ROOT as ROOT
 from swmctl.utils.io import atomic_dir
 
 
+# what a last/ folder keeps only to resume training: never shipped (the trainer state is a pickle)
+RESUME_ONLY = {"trainer_state.pt", "split.json"}
+
+
 def accuracy_lines(path: Path) -> list[str]:
     rep = json.loads(path.read_text())
     lines = []
@@ -49,7 +53,7 @@ def success_line(folder: Path) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("checkpoint", type=Path, help="checkpoint folder (e.g. RUN/best)")
-    ap.add_argument("name", help="swm_<world> or policy_<task>")
+    ap.add_argument("name", help="swm_<world>, policy_<task> or avd_<world>")
     ap.add_argument("--eval-only", type=Path, action="append", default=[], help="swmctl train --eval-only --json output")
     ap.add_argument("--eval", type=Path, action="append", default=[], help="swmctl eval output folder")
     ap.add_argument("--note", action="append", default=[], help="a provenance line for the card")
@@ -57,8 +61,8 @@ def main() -> None:
     src = args.checkpoint
     if not (src / "config.json").is_file() or not (src / "model.safetensors").is_file():
         raise SystemExit(f"error: {src} is not a checkpoint folder (config.json + model.safetensors)")
-    if not (args.name.startswith("swm_") or args.name.startswith("policy_")):
-        raise SystemExit("error: the name must be swm_<world> or policy_<task>")
+    if not args.name.startswith(("swm_", "policy_", "avd_")):
+        raise SystemExit("error: the name must be swm_<world>, policy_<task> or avd_<world>")
     card = (src / "README.md").read_text() if (src / "README.md").is_file() else f"# {args.name}\n"
     lines = list(args.note)
     for p in args.eval_only:
@@ -67,7 +71,7 @@ def main() -> None:
         lines.append(success_line(folder))
     with atomic_dir(ROOT / args.name) as tmp:
         for f in src.iterdir():
-            if f.is_file() and f.name != "README.md":
+            if f.is_file() and f.name != "README.md" and f.name not in RESUME_ONLY:
                 shutil.copy2(f, tmp / f.name)
         extra = "".join(f"- {line}\n" for line in lines)
         (tmp / "README.md").write_text(card.rstrip("\n") + "\n\n## Shipped as the default\n\n" + extra)
