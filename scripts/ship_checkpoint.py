@@ -16,12 +16,12 @@ import shutil
 from pathlib import Path
 
 from swmctl.evaluation.records import objective_label
+from swmctl.policies.train import SPLIT, STATE
 from swmctl.pretrained import PACKAGE_ROOT as ROOT
 from swmctl.utils.io import atomic_dir
 
-
 # what a last/ folder keeps only to resume training: never shipped (the trainer state is a pickle)
-RESUME_ONLY = {"trainer_state.pt", "split.json"}
+RESUME_ONLY = {STATE, SPLIT}
 
 
 def accuracy_lines(path: Path) -> list[str]:
