@@ -6,6 +6,9 @@ table, for LangTable push (and its OOD block set, and the multi-step tasks) and 
         --root runs/table [--rows push,ood,multistep,stack,stack_ood] [--columns base,idql,avd,swm] \
         [--seeds 6000-6049] [--workers 2] [--planner gradient|mppi] [--proposals N] [--set k=v] [--dry-run]
 
+``shipped`` in place of a run folder (``--model-ogbench shipped``, ``--avd-ogbench shipped``)
+takes the checkpoint packaged in swmctl/pretrained/.
+
 Every stage is a cell with a done-marker under ROOT/cells: re-running skips finished cells and
 resumes the unfinished one (collect skips finished episodes, training resumes from last/, the
 evaluation from its finished episodes). ``--dry-run`` prints the cells (done / to do / blocked)
@@ -36,8 +39,9 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add = ap.add_argument
     add("--root", required=True, help="folder for data, policies, evaluations, cells/ and the table")
-    add("--model-langtable", "--model", default=None, help="LangTable world-model run folder")
-    add("--model-ogbench", default=None, help="OGBench world-model run folder")
+    add("--model-langtable", "--model", default=None,
+        help="LangTable world-model run folder, or 'shipped' for the packaged one")
+    add("--model-ogbench", default=None, help="OGBench world-model run folder, or 'shipped'")
     add("--rows", default=",".join(GROUPS), help=f"groups ({', '.join(GROUPS)}) and/or row ids")
     add("--columns", default=",".join(COLUMNS), help="which of base,idql,avd,swm to fill")
     add("--stages", default=",".join(STAGES), help="which of collect,train,eval to run")
@@ -68,8 +72,9 @@ def parser() -> argparse.ArgumentParser:
     add("--idql-set", action="append", default=[], help="IDQL setting (samples=N)")
     add("--avd-set", action="append", default=[], help="AVD planner setting key=value")
     add("--avd-proposals", type=int, default=16, help="base-policy samples per AVD plan")
-    add("--avd-langtable", default=None, help="a trained LangTable AVD run (skips AVD training)")
-    add("--avd-ogbench", default=None, help="a trained OGBench AVD run (skips AVD training)")
+    add("--avd-langtable", default=None,
+        help="a trained LangTable AVD run, or 'shipped' for the packaged one (skips AVD training)")
+    add("--avd-ogbench", default=None, help="a trained OGBench AVD run, or 'shipped' (skips AVD training)")
     add("--workers", type=int, default=2)
     add("--videos", type=int, default=1, help="videos per evaluation cell")
     add("--dry-run", action="store_true", help="print the cells (done / to do) and run nothing")
@@ -97,12 +102,31 @@ def train_options(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     return out
 
 
+SHIPPED = "shipped"  # a checkpoint flag's value that names the package's own checkpoint
+
+
+def shipped_or_path(value: str | None, world: str, kind: str) -> str | None:
+    """``value`` of --model-WORLD / --avd-WORLD: None, a path, or 'shipped' resolved to the
+    packaged checkpoint (a one-line error if the package has none for ``world``)."""
+    from swmctl import pretrained
+
+    if value != SHIPPED:
+        return value
+    path = pretrained.world_model_path(world) if kind == "model" else pretrained.avd_path(world)
+    if path is None:
+        raise SwmctlError(f"--{kind}-{world} shipped: no {'world model' if kind == 'model' else 'AVD'} "
+                          f"is shipped for {world}; pass a run folder")
+    return str(path)
+
+
 def config_from_args(args: argparse.Namespace) -> TableConfig:
     from swmctl.model.commands import resolve_checkpoint
     from swmctl.planning.commands import parse_settings
 
-    models = {w: str(resolve_checkpoint(Path(p)).resolve()) for w, p in
-              (("langtable", args.model_langtable), ("ogbench", args.model_ogbench)) if p}
+    given = {(kind, w): shipped_or_path(getattr(args, f"{kind}_{w}"), w, kind)
+             for kind in ("model", "avd") for w in ("langtable", "ogbench")}
+    models = {w: str(resolve_checkpoint(Path(given["model", w])).resolve())
+              for w in ("langtable", "ogbench") if given["model", w]}
     train = train_options(args)
     return TableConfig(
         root=Path(args.root), models=models, rows=parse_list(args.rows), columns=parse_list(args.columns),
@@ -114,7 +138,7 @@ def config_from_args(args: argparse.Namespace) -> TableConfig:
         done_threshold=args.done_threshold, undo_threshold=args.undo_threshold,
         idql_settings=parse_settings(args.idql_set), avd_settings=parse_settings(args.avd_set),
         avd_proposals=args.avd_proposals,
-        avd_runs={w: p for w, p in (("langtable", args.avd_langtable), ("ogbench", args.avd_ogbench)) if p},
+        avd_runs={w: given["avd", w] for w in ("langtable", "ogbench") if given["avd", w]},
         workers=args.workers, videos=args.videos, progress=not args.no_progress)
 
 
