@@ -340,6 +340,33 @@ def eval_cmd(
                          progress=progress, json_out=json_out, report=report))
 
 
+@app.command("compare")
+def compare_cmd(
+    a: Path = typer.Argument(..., help="An evaluation folder ('swmctl eval --out A')."),
+    b: Path = typer.Argument(..., help="Another, of the same seeds."),
+    json_out: bool = typer.Option(False, "--json", help="Print the comparison as JSON."),
+) -> None:
+    """Two evaluations paired by seed: each one's success with a 95% Wilson interval, the seeds won
+    by one alone, and the exact McNemar p-value of that split (seeds both finished)."""
+    import json
+
+    from swmctl.evaluation.paired import compare_evals
+
+    r = compare_evals(a, b).to_dict()
+    if json_out:
+        print(json.dumps(r))
+        return
+    n = r["episodes"]
+    for name, path in (("a", a), ("b", b)):
+        lo, hi = r[f"ci95_{name}"]
+        Console().print(f"{name.upper()}: {r[f'successes_{name}']}/{n} = {100 * r[f'successes_{name}'] / n:.1f}% "
+                        f"[{lo:.1f}, {hi:.1f}]  {path}", highlight=False)
+    Console().print(f"won by A alone: {len(r['only_a'])} {r['only_a']}\nwon by B alone: {len(r['only_b'])} "
+                    f"{r['only_b']}\nexact McNemar p = {r['p_value']:.3g}", highlight=False)
+    if r["unpaired_a"] or r["unpaired_b"]:
+        Console().print(f"left out: {r['unpaired_a']} seeds only A finished, {r['unpaired_b']} only B", highlight=False)
+
+
 @app.command("report")
 def report_cmd(
     paths: Optional[list[Path]] = typer.Argument(None, help="Eval folders ('swmctl eval'), training runs "

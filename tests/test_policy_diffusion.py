@@ -341,3 +341,75 @@ def test_auxiliary_state_targets_train_the_encoder_and_are_checked(store, tmp_pa
         with pytest.raises(SwmctlError, match=msg) as e:
             fn()
         assert "\n" not in str(e.value)
+
+
+# --- the frozen world-model encoder -------------------------------------------------------------
+@pytest.fixture(scope="module")
+def tiny_swm(tmp_path_factory):
+    """An untrained embedded world model at the tiny policy's image size (its encoder is what is copied)."""
+    from swmctl.model.actions import ActionStats
+    from swmctl.model.swm import SemanticWorldModel
+
+    torch.manual_seed(1)
+    m = SemanticWorldModel.build(["is the red moon touching the blue cube?"], ActionStats.from_bounds(-0.03, 0.03, dim=2),
+                                 "langtable", (180, 320), image_size=(45, 80), max_actions=16, d_model=16,
+                                 conv_channels=16, head_hidden=16)
+    path = tmp_path_factory.mktemp("swm") / "tiny"
+    m.save(path, {"note": "untrained, for tests"})
+    return path
+
+
+def swm_run(swm_path, **model):
+    return {**TINY_RUN, "swm_encoder": str(swm_path),
+            "model": {**TINY, "encoder": "swm_features", "head_channels": 8, **model}}
+
+
+def test_swm_feature_encoder_trains_its_head_on_precomputed_features_and_keeps_the_copy_frozen(store, tiny_swm,
+                                                                                               tmp_path):
+    from swmctl.model.swm import SemanticWorldModel
+    from swmctl.policies.train import precompute_features
+
+    logs = []
+    summary = train_policy([store], TASK, tmp_path / "f", swm_run(tiny_swm), max_steps=12, progress=False,
+                           on_log=logs.append)
+    losses = [r["loss"] for r in logs if "val_loss" not in r]
+    assert summary["step"] == 12 and np.mean(losses[-3:]) < np.mean(losses[:3]), losses
+    policy = DiffusionPolicy.load(tmp_path / "f" / "last")
+    assert policy.config.encoder == "swm_features" and policy.config.feature_channels == 16
+    # the copied encoder is the world model's, unchanged by training (frozen), in the EMA weights too
+    swm_enc = SemanticWorldModel.load(tiny_swm).network.image_encoder.state_dict()
+    for k, v in policy.network.encoder.features.state_dict().items():
+        torch.testing.assert_close(v, swm_enc[k], rtol=0, atol=0)
+    # acting computes the features on the fly: the same conditioning as from the precomputed ones
+    data = load_policy_data(select_episodes([store], TASK)[1][:2], (45, 80), ["peg_xy"], 2, 16)
+    norm = policy.normalization
+    feats = precompute_features(policy.network, data.frames, torch.device("cpu"))
+    idx = np.arange(4)
+    frames, states, _ = make_batch(data, idx, norm, True, torch.device("cpu"))
+    maps, _, _ = make_batch(data, idx, norm, True, torch.device("cpu"), features=feats)
+    with torch.no_grad():
+        live = policy.network.encode(frames, states)
+        cached = policy.network.encode_with_aux(maps, states, features=True)[0]
+    torch.testing.assert_close(live, cached, rtol=1e-2, atol=1e-2)  # float16 cache
+    ep = synthetic_episode(0, 6)
+    chunk = policy.sample(ep.rgb[:2], ep.states["peg_xy"][:2], n=2, generator=torch.Generator().manual_seed(0))
+    assert chunk.shape == (2, 16, 2) and np.all(np.abs(chunk) <= 0.03)
+    # a resume keeps going from its own copy (no world model needed to name it again)
+    more = train_policy([store], TASK, tmp_path / "f", swm_run(tiny_swm), max_steps=14, progress=False)
+    assert more["step"] == 14
+
+
+def test_swm_feature_encoder_inputs_are_checked(store, tiny_swm, tmp_path):
+    with pytest.raises(SwmctlError, match="go together"):
+        train_policy([store], TASK, tmp_path / "a", {**TINY_RUN, "model": {**TINY, "encoder": "swm_features"}},
+                     max_steps=1, progress=False)
+    with pytest.raises(SwmctlError, match="go together"):
+        train_policy([store], TASK, tmp_path / "b", {**TINY_RUN, "swm_encoder": str(tiny_swm)}, max_steps=1,
+                     progress=False)
+    with pytest.raises(SwmctlError, match="does not exist"):
+        train_policy([store], TASK, tmp_path / "c", swm_run(tmp_path / "nowhere"), max_steps=1, progress=False)
+    with pytest.raises(SwmctlError, match="reads"):
+        train_policy([store], TASK, tmp_path / "d", swm_run(tiny_swm, image_size=[90, 160]), max_steps=1,
+                     progress=False)
+    with pytest.raises(SwmctlError, match="encoder must be one of"):
+        PolicyConfig.from_dict({"encoder": "vit"}).check()

@@ -72,7 +72,15 @@ class PolicyConfig:
     aux_dim: int = 0
     obs_steps: int = 2
     horizon: int = 16  # actions[0] is the action to take at the latest observation
-    # observation encoder: a GroupNorm ResNet over the stacked observation frames
+    # observation encoder: "resnet", a GroupNorm ResNet over the stacked observation frames,
+    # trained with the policy; or "swm_features", the frozen image encoder of a trained world
+    # model (copied in from PolicyTrainConfig.swm_encoder) read by a small trained head: its
+    # features are computed once per frame before training, so a step costs a fraction of the
+    # ResNet's and many more epochs fit (docs/base-policy.md)
+    encoder: str = "resnet"
+    feature_channels: int = 64  # swm_features: the world model's image-encoder channels
+    feature_pool: int = 2  # swm_features: average-pool the feature map by this factor first
+    head_channels: int = 64  # swm_features: the trained head's convolution width
     stem_patch: int = 4  # the stem is a stem_patch x stem_patch conv with that stride (patchify)
     encoder_channels: tuple[int, ...] = (32, 64, 128)  # stem, then one stride-2 residual stage each
     num_keypoints: int = 32  # spatial-softmax keypoints on the last feature map
@@ -98,6 +106,14 @@ class PolicyConfig:
         for c in (*self.down_dims, *self.encoder_channels):
             if c % self.n_groups or c < self.n_groups:
                 raise SwmctlError(f"channel count {c} is not a multiple of n_groups={self.n_groups}")
+        if self.encoder not in ENCODERS:
+            raise SwmctlError(f"encoder must be one of {', '.join(ENCODERS)}, got {self.encoder!r}")
+        for name in ("feature_channels", "feature_pool", "head_channels"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise SwmctlError(f"{name} must be an integer >= 1, got {v!r}")
+        if self.encoder == "swm_features" and self.head_channels % self.n_groups:
+            raise SwmctlError(f"head_channels {self.head_channels} is not a multiple of n_groups={self.n_groups}")
         if self.stem_patch < 1:
             raise SwmctlError(f"stem_patch must be >= 1, got {self.stem_patch}")
         if len(self.encoder_channels) < 2:
@@ -119,6 +135,8 @@ class PolicyConfig:
     def from_dict(cls, d: Mapping[str, Any]) -> "PolicyConfig":
         return load_dataclass(cls, d, "policy", noun="model")
 
+
+ENCODERS = ("resnet", "swm_features")
 
 # Model fields the trainer sets from the data; a run's ``model:`` section may not override them.
 DATA_FIELDS = ("world", "task", "source_image_size", "action_dim", "action_low", "action_high", "state_keys",
@@ -156,6 +174,9 @@ class PolicyTrainConfig:
     # (measured 128 vs 6 windows/s).
     threads: int = 0
     model: dict[str, Any] = field(default_factory=dict)  # PolicyConfig overrides
+    # model.encoder swm_features: the world-model run (or checkpoint) whose image encoder is
+    # copied into the policy and frozen; a resumed run keeps the copy it has
+    swm_encoder: str | None = None
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike | None,
@@ -200,7 +221,12 @@ class PolicyTrainConfig:
         bad = sorted(set(self.model) & set(DATA_FIELDS))
         if bad:
             raise SwmctlError(f"model option(s) {', '.join(bad)} come from the data and cannot be set")
-        PolicyConfig.from_dict(self.model)  # unknown model keys fail here, before any data is read
+        model = PolicyConfig.from_dict(self.model)  # unknown model keys fail here, before any data is read
+        if self.swm_encoder is not None and not isinstance(self.swm_encoder, str):
+            raise SwmctlError(f"swm_encoder must be a path, got {self.swm_encoder!r}")
+        if (model.encoder == "swm_features") != (self.swm_encoder is not None):
+            raise SwmctlError("model.encoder swm_features and swm_encoder (a world-model run) go together: "
+                              "give both or neither")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

@@ -177,24 +177,26 @@ class DiffusionPolicy:
     # -- training loss ---------------------------------------------------------------------------
     def loss(self, frames: torch.Tensor, states: torch.Tensor | None, actions: torch.Tensor,
              generator: torch.Generator | None, noise_samples: int = 1,
-             network: PolicyNetwork | None = None) -> torch.Tensor:
+             network: PolicyNetwork | None = None, features: bool = False) -> torch.Tensor:
         """Epsilon-prediction MSE for a batch of windows.
 
         ``frames`` (B, obs_steps, 3, h, w) in [0, 1], ``states`` (B, obs_steps, S) and
         ``actions`` (B, horizon, A) already normalised. Each window's observations are encoded
         once and ``noise_samples`` noisy versions of its chunk are denoised against them.
         Noise and timesteps are drawn from ``generator`` (on the CPU, so runs are reproducible
-        whatever the device).
+        whatever the device). ``features``: ``frames`` are the frozen encoder's precomputed maps
+        (:class:`~swmctl.policies.networks.SWMFeatureEncoder`).
         """
-        return self.loss_terms(frames, states, actions, generator, noise_samples, network)[0]
+        return self.loss_terms(frames, states, actions, generator, noise_samples, network, features=features)[0]
 
     def loss_terms(self, frames: torch.Tensor, states: torch.Tensor | None, actions: torch.Tensor,
                    generator: torch.Generator | None, noise_samples: int = 1, network: PolicyNetwork | None = None,
-                   aux_target: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+                   aux_target: torch.Tensor | None = None,
+                   features: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(denoising loss of :meth:`loss`, auxiliary-state MSE against ``aux_target`` (B, aux_dim),
         normalised, or None when no target is given); one encoder pass serves both."""
         net = self.network if network is None else network
-        cond, aux_pred = net.encode_with_aux(frames, states)
+        cond, aux_pred = net.encode_with_aux(frames, states, features=features)
         aux_loss = None
         if aux_target is not None:
             if aux_pred is None:

@@ -86,6 +86,54 @@ class ObsEncoder(nn.Module):
         return self.out(torch.cat([self.keypoints(x), x.mean((2, 3))], 1))
 
 
+class SWMFeatureEncoder(nn.Module):
+    """Observation frames (B, obs_steps, 3, h, w) in [0, 1] -> features (B, obs_feature_dim),
+    through the frozen image encoder of a trained world model (``features``, copied in by the
+    trainer) and a small trained head.
+
+    The world model learned from the same camera frames to say where each cube is and whether
+    the gripper holds it, so its feature map carries what a stacking policy must read. Frozen, it
+    can be computed once per frame of the data set (:meth:`frame_features`); training then runs
+    only the head and the U-Net (:meth:`from_features`). The head reads the stacked frames'
+    average-pooled maps with two coordinate channels (a 1x1 and a 3x3 convolution), then spatial-
+    softmax keypoints and global average pooling, as :class:`ObsEncoder` does.
+    """
+
+    def __init__(self, cfg: PolicyConfig):
+        super().__init__()
+        from swmctl.model.embedded import ConvEncoder  # the world model's own image encoder
+
+        self.pool = cfg.feature_pool
+        self.features = ConvEncoder(cfg.feature_channels)
+        self.features.requires_grad_(False)
+        c, g = cfg.head_channels, cfg.n_groups
+        self.head = nn.Sequential(nn.Conv2d(cfg.obs_steps * cfg.feature_channels + 2, c, 1), nn.GroupNorm(g, c),
+                                  nn.ReLU(), nn.Conv2d(c, c, 3, 1, 1), nn.GroupNorm(g, c), nn.ReLU())
+        self.keypoints = SpatialSoftmax(c, cfg.num_keypoints)
+        self.out = nn.Sequential(nn.Linear(2 * cfg.num_keypoints + c, cfg.obs_feature_dim),
+                                 nn.LayerNorm(cfg.obs_feature_dim))
+
+    @torch.no_grad()
+    def frame_features(self, frames: torch.Tensor) -> torch.Tensor:
+        """(N, 3, h, w) in [0, 1] -> the frozen, pooled feature maps (N, C, h / 4 / pool, w / 4 / pool)."""
+        f = self.features(frames)
+        return F.avg_pool2d(f, self.pool) if self.pool > 1 else f
+
+    def from_features(self, feats: torch.Tensor) -> torch.Tensor:
+        """(B, obs_steps, C, h', w') maps of :meth:`frame_features` -> (B, obs_feature_dim)."""
+        b, t, c, h, w = feats.shape
+        x = feats.reshape(b, t * c, h, w)
+        ys = torch.linspace(-1, 1, h, device=x.device, dtype=x.dtype).view(1, 1, h, 1).expand(b, 1, h, w)
+        xs = torch.linspace(-1, 1, w, device=x.device, dtype=x.dtype).view(1, 1, 1, w).expand(b, 1, h, w)
+        x = self.head(torch.cat([x, ys, xs], 1))
+        return self.out(torch.cat([self.keypoints(x), x.mean((2, 3))], 1))
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        b, t = frames.shape[:2]
+        f = self.frame_features(frames.flatten(0, 1))
+        return self.from_features(f.view(b, t, *f.shape[1:]))
+
+
 # --- ConditionalUnet1D ---------------------------------------------------------------------------
 class SinusoidalPosEmb(nn.Module):
     def __init__(self, dim: int):
@@ -179,21 +227,34 @@ class PolicyNetwork(nn.Module):
     def __init__(self, cfg: PolicyConfig):
         super().__init__()
         self.config = cfg
-        self.encoder = ObsEncoder(cfg)
+        self.encoder: ObsEncoder | SWMFeatureEncoder = (SWMFeatureEncoder(cfg) if cfg.encoder == "swm_features"
+                                                        else ObsEncoder(cfg))
         cond_dim = cfg.obs_feature_dim + cfg.obs_steps * cfg.state_dim
         self.unet = ConditionalUnet1D(cfg.action_dim, cond_dim, tuple(cfg.down_dims), cfg.kernel_size, cfg.n_groups,
                                       cfg.step_embed_dim)
         # training-only readout of privileged state from the image features (PolicyConfig.aux_state_keys)
         self.aux_head = nn.Linear(cfg.obs_feature_dim, cfg.aux_dim) if cfg.aux_dim else None
 
+    @property
+    def precomputes_features(self) -> bool:
+        """Whether the encoder's frame features are frozen (the trainer computes them once)."""
+        return isinstance(self.encoder, SWMFeatureEncoder)
+
     def encode(self, frames: torch.Tensor, states: torch.Tensor | None) -> torch.Tensor:
         """frames (B, obs_steps, 3, h, w) in [0, 1]; states (B, obs_steps, S) normalised, or None."""
         return self.encode_with_aux(frames, states)[0]
 
-    def encode_with_aux(self, frames: torch.Tensor,
-                        states: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """The conditioning of :meth:`encode` and the auxiliary state prediction (None without an aux head)."""
-        image = self.encoder(frames)
+    def encode_with_aux(self, frames: torch.Tensor, states: torch.Tensor | None,
+                        features: bool = False) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The conditioning of :meth:`encode` and the auxiliary state prediction (None without an
+        aux head). ``features``: ``frames`` are already the frozen encoder's per-frame maps
+        (B, obs_steps, C, h', w'), see :class:`SWMFeatureEncoder`."""
+        if features:
+            if not isinstance(self.encoder, SWMFeatureEncoder):
+                raise ValueError("precomputed features need the swm_features encoder")
+            image = self.encoder.from_features(frames)
+        else:
+            image = self.encoder(frames)
         aux = self.aux_head(image) if self.aux_head is not None else None
         feats = image
         if self.config.state_dim:

@@ -94,17 +94,23 @@ def random_shift(x: torch.Tensor, pad: int, generator: torch.Generator) -> torch
 
 
 def make_batch(data: PolicyData, idx: np.ndarray, norm: PolicyNormalization, use_state: bool,
-               device: torch.device, shift: int = 0,
-               generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
-    """(frames (B, To, 3, h, w) in [0, 1], normalised states (B, To, S) or None, normalised actions)."""
+               device: torch.device, shift: int = 0, generator: torch.Generator | None = None,
+               features: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """(frames (B, To, 3, h, w) in [0, 1], normalised states (B, To, S) or None, normalised actions).
+
+    With ``features`` (per-frame maps of a frozen encoder, :func:`precompute_features`) the first
+    item is those maps instead (B, To, C, h', w'), unaugmented."""
     obs = data.windows.obs[idx]
-    frames = torch.from_numpy(data.frames[obs]).to(device)  # (B, To, h, w, 3) uint8
-    b, to, h, w, _ = frames.shape
-    x = frames.permute(0, 1, 4, 2, 3).reshape(b, to * 3, h, w).float() / 255.0
-    if shift and generator is not None:
-        # one shift per window, the same for its frames, so the motion between them is kept
-        x = random_shift(x, shift, generator)
-    x = x.view(b, to, 3, h, w)
+    if features is not None:
+        x = features[torch.from_numpy(obs)].to(device).float()
+    else:
+        frames = torch.from_numpy(data.frames[obs]).to(device)  # (B, To, h, w, 3) uint8
+        b, to, h, w, _ = frames.shape
+        x = frames.permute(0, 1, 4, 2, 3).reshape(b, to * 3, h, w).float() / 255.0
+        if shift and generator is not None:
+            # one shift per window, the same for its frames, so the motion between them is kept
+            x = random_shift(x, shift, generator)
+        x = x.view(b, to, 3, h, w)
     states = None
     if use_state:
         assert norm.state is not None
@@ -121,8 +127,45 @@ def aux_batch(data: PolicyData, idx: np.ndarray, aux_norm: MinMaxNormalizer, dev
 
 
 @torch.no_grad()
+def precompute_features(network: PolicyNetwork, frames: np.ndarray, device: torch.device,
+                        batch_size: int = 256) -> torch.Tensor:
+    """The frozen encoder's maps of every uint8 frame (F, h, w, 3): (F, C, h', w') float16 on the
+    CPU (half the memory; the head reads them back as float32)."""
+    enc = network.encoder
+    assert network.precomputes_features
+    out = []
+    for i in range(0, len(frames), batch_size):
+        x = torch.from_numpy(np.ascontiguousarray(frames[i:i + batch_size])).to(device)
+        out.append(enc.frame_features(x.permute(0, 3, 1, 2).float() / 255.0).half().cpu())  # type: ignore[operator]
+    return torch.cat(out)
+
+
+def copy_swm_encoder(pcfg: PolicyConfig, swm_path: str) -> tuple[PolicyConfig, dict[str, torch.Tensor]]:
+    """The policy config with the world model's encoder width, and that encoder's weights, from
+    the world-model run or checkpoint ``swm_path`` (one-line errors for a wrong one)."""
+    from dataclasses import replace
+
+    from swmctl.model.commands import resolve_checkpoint
+    from swmctl.model.swm import SemanticWorldModel
+
+    path = Path(swm_path)
+    if not path.exists():
+        raise SwmctlError(f"swm_encoder: {path} does not exist (a world-model run folder or checkpoint)")
+    swm = SemanticWorldModel.load(resolve_checkpoint(path))
+    if swm.backbone != "embedded":
+        raise SwmctlError(f"swm_encoder: {path} is a {swm.backbone} model; only the embedded model's encoder is copied")
+    if swm.world != pcfg.world:
+        raise SwmctlError(f"swm_encoder: {path} is a {swm.world} model, the policy is for {pcfg.world}")
+    if tuple(swm.config.image_size) != tuple(pcfg.image_size):
+        raise SwmctlError(f"swm_encoder: {path} reads {tuple(swm.config.image_size)} images, the policy "
+                          f"{tuple(pcfg.image_size)}; set model.image_size to the world model's")
+    state = {k: v.detach().clone() for k, v in swm.network.image_encoder.state_dict().items()}
+    return replace(pcfg, feature_channels=int(swm.config.conv_channels)), state
+
+
+@torch.no_grad()
 def held_out_aux_error(policy: DiffusionPolicy, data: PolicyData, aux_norm: MinMaxNormalizer,
-                       batch_size: int = 64) -> float:
+                       batch_size: int = 64, features: torch.Tensor | None = None) -> float:
     """Mean absolute error of the auxiliary prediction on the held-out windows, in the state's own
     units (metres for LangTable block_xy): how well the encoder has learned where things are."""
     policy.network.eval()
@@ -130,8 +173,9 @@ def held_out_aux_error(policy: DiffusionPolicy, data: PolicyData, aux_norm: MinM
     errs = []
     for i in range(0, len(idx), batch_size):
         chunk = idx[i:i + batch_size]
-        frames, states, _ = make_batch(data, chunk, policy.normalization, policy.config.state_dim > 0, policy.device)
-        _, pred = policy.network.encode_with_aux(frames, states)
+        frames, states, _ = make_batch(data, chunk, policy.normalization, policy.config.state_dim > 0, policy.device,
+                                       features=features)
+        _, pred = policy.network.encode_with_aux(frames, states, features=features is not None)
         assert pred is not None and data.aux is not None
         truth = torch.from_numpy(data.aux[data.windows.obs[chunk, -1]]).to(pred.device)
         errs.append((aux_norm.unnormalize(pred.double()) - truth.double()).abs().mean(1))
@@ -145,7 +189,8 @@ def val_indices(n: int) -> np.ndarray:
 
 
 @torch.no_grad()
-def held_out_loss(policy: DiffusionPolicy, data: PolicyData, cfg: PolicyTrainConfig, batch_size: int = 64) -> float:
+def held_out_loss(policy: DiffusionPolicy, data: PolicyData, cfg: PolicyTrainConfig, batch_size: int = 64,
+                  features: torch.Tensor | None = None) -> float:
     """Denoising loss of ``policy`` on the held-out windows, with the same noise every time
     (its own seeded generator), so evaluations at different steps are directly comparable."""
     policy.network.eval()
@@ -155,8 +200,9 @@ def held_out_loss(policy: DiffusionPolicy, data: PolicyData, cfg: PolicyTrainCon
     for i in range(0, len(idx), batch_size):
         chunk = idx[i:i + batch_size]
         frames, states, actions = make_batch(data, chunk, policy.normalization, policy.config.state_dim > 0,
-                                             policy.device)
-        loss = policy.loss(frames, states, actions, g, noise_samples=cfg.val_noise_draws)
+                                             policy.device, features=features)
+        loss = policy.loss(frames, states, actions, g, noise_samples=cfg.val_noise_draws,
+                           features=features is not None)
         total += float(loss) * len(chunk)
         count += len(chunk)
     return total / max(count, 1)
@@ -328,8 +374,14 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
     aux_norm = MinMaxNormalizer.fit(train_data.aux) if train_data.aux is not None else None
     world = pcfg.world
 
+    frozen_encoder = None
+    if pcfg.encoder == "swm_features" and plan.saved is None:  # a resumed run keeps its own copy
+        assert cfg.swm_encoder is not None  # PolicyTrainConfig.check
+        pcfg, frozen_encoder = copy_swm_encoder(pcfg, cfg.swm_encoder)
     torch.manual_seed(cfg.seed)  # weight initialisation
     network = PolicyNetwork(pcfg).to(device)
+    if frozen_encoder is not None:
+        network.encoder.features.load_state_dict(frozen_encoder)  # type: ignore[union-attr]
     policy = DiffusionPolicy(network, norm)
     ema = EMA(network, cfg.ema_power, cfg.ema_max_decay)
     opt = torch.optim.AdamW(network.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
@@ -342,6 +394,13 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
     n_params = policy.num_parameters()
     info = {"data": ", ".join(dirs), "training episodes": len(train_keys), "held-out episodes": len(val_keys),
             "training windows": len(train_data.windows)}
+    train_feats = val_feats = None
+    if network.precomputes_features:  # frozen: once per frame, then every step reads them
+        t_feat = time.perf_counter()
+        with (Console(stderr=True).status("computing the frozen encoder's features") if progress else nullcontext()):
+            train_feats, val_feats = (precompute_features(network, d.frames, device) for d in (train_data, val_data))
+        info.update({"encoder": f"frozen image encoder of {cfg.swm_encoder}, features computed once per frame "
+                                f"({time.perf_counter() - t_feat:.0f} s), no augmentation"})
 
     def checkpoint(val: float, improved: bool, elapsed: float, seen: int) -> None:
         card = {**info, "steps": step, "held-out denoising loss": f"{val:.5f}"}
@@ -370,9 +429,9 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
         """Held-out loss of the EMA weights; best/ when it improved, last/ always; a log line."""
         nonlocal val, best, losses, saved_step
         ema_policy = DiffusionPolicy(ema.model, norm)
-        val = held_out_loss(ema_policy, val_data, cfg)
+        val = held_out_loss(ema_policy, val_data, cfg, features=val_feats)
         if aux_norm is not None:
-            record["val_aux_error"] = held_out_aux_error(ema_policy, val_data, aux_norm)
+            record["val_aux_error"] = held_out_aux_error(ema_policy, val_data, aux_norm, features=val_feats)
         improved = val < best
         best = min(best, val)
         checkpoint(val, improved, elapsed, seen)
@@ -399,10 +458,10 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
             # is checkpointed: a resumed run continues the very same random stream
             idx = torch.randint(0, len(train_data.windows), (cfg.batch_size,), generator=gen).numpy()
             frames, states, actions = make_batch(train_data, idx, norm, pcfg.state_dim > 0, device,
-                                                 cfg.random_shift, gen)
+                                                 cfg.random_shift, gen, features=train_feats)
             aux_target = aux_batch(train_data, idx, aux_norm, device) if aux_norm is not None else None
             loss, aux_loss = policy.loss_terms(frames, states, actions, gen, noise_samples=cfg.noise_samples,
-                                               aux_target=aux_target)
+                                               aux_target=aux_target, features=train_feats is not None)
             total = loss if aux_loss is None else loss + cfg.aux_weight * aux_loss
             opt.zero_grad(set_to_none=True)
             total.backward()
