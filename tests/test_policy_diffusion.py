@@ -376,6 +376,8 @@ def test_swm_feature_encoder_trains_its_head_on_precomputed_features_and_keeps_t
     assert summary["step"] == 12 and np.mean(losses[-3:]) < np.mean(losses[:3]), losses
     policy = DiffusionPolicy.load(tmp_path / "f" / "last")
     assert policy.config.encoder == "swm_features" and policy.config.feature_channels == 16
+    card = (tmp_path / "f" / "last" / "README.md").read_text()
+    assert "the frozen image encoder of a world model (16 channels" in card and "frozen image encoder of" in card
     # the copied encoder is the world model's, unchanged by training (frozen), in the EMA weights too
     swm_enc = SemanticWorldModel.load(tiny_swm).network.image_encoder.state_dict()
     for k, v in policy.network.encoder.features.state_dict().items():

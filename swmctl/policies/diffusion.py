@@ -276,9 +276,15 @@ class DiffusionPolicy:
 
 def model_card(policy: DiffusionPolicy, info: Mapping[str, Any]) -> str:
     cfg = policy.config
+    encoder = (f"the frozen image encoder of a world model ({cfg.feature_channels} channels, pooled by "
+               f"{cfg.feature_pool}) and a trained {cfg.head_channels}-channel head"
+               if cfg.encoder == "swm_features" else f"GroupNorm ResNet encoder {list(cfg.encoder_channels)}")
+    frozen = (sum(p.numel() for p in policy.network.encoder.features.parameters())  # type: ignore[union-attr]
+              if cfg.encoder == "swm_features" else 0)
+    trained = policy.num_parameters() - frozen
     lines = [f"# swmctl base diffusion policy: {cfg.task} ({cfg.world})", "",
-             f"- network: {policy.num_parameters() / 1e6:.2f} M parameters; GroupNorm ResNet encoder "
-             f"{list(cfg.encoder_channels)} over {cfg.obs_steps} stacked {cfg.image_size[0]}x{cfg.image_size[1]} frames "
+             f"- network: {policy.num_parameters() / 1e6:.2f} M parameters ({trained / 1e6:.2f} M trained); "
+             f"{encoder} over {cfg.obs_steps} stacked {cfg.image_size[0]}x{cfg.image_size[1]} frames "
              f"(from {cfg.source_image_size[0]}x{cfg.source_image_size[1]}), ConditionalUnet1D {list(cfg.down_dims)}",
              f"- low-dim state: {', '.join(cfg.state_keys) if cfg.state_dim else 'none'}",
              *([f"- trained with an auxiliary prediction of {', '.join(cfg.aux_state_keys)} from the image "
