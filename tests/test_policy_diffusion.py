@@ -415,3 +415,8 @@ def test_swm_feature_encoder_inputs_are_checked(store, tiny_swm, tmp_path):
                      progress=False)
     with pytest.raises(SwmctlError, match="encoder must be one of"):
         PolicyConfig.from_dict({"encoder": "vit"}).check()
+    # a config without it writes what it wrote before (the policy table's finished cells keep their keys)
+    from swmctl.policies.config import PolicyTrainConfig
+
+    assert "swm_encoder" not in PolicyTrainConfig().to_dict()
+    assert PolicyTrainConfig.from_dict(swm_run(tiny_swm)).to_dict()["swm_encoder"] == str(tiny_swm)

@@ -232,4 +232,6 @@ class PolicyTrainConfig:
         d = asdict(self)
         d["betas"] = list(self.betas)
         d["aux_state_keys"] = list(self.aux_state_keys)
+        if d["swm_encoder"] is None:  # left out, so configs (and table cell keys) from before it are unchanged
+            del d["swm_encoder"]
         return d
