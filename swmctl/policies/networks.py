@@ -92,7 +92,8 @@ class SWMFeatureEncoder(nn.Module):
     trainer) and a small trained head.
 
     The world model learned from the same camera frames to say where each cube is and whether
-    the gripper holds it, so its feature map carries what a stacking policy must read. Frozen, it
+    the gripper holds it; the bet is that its feature map carries what a policy must read (on
+    stacking it measured worse than :class:`ObsEncoder` so far, docs/base-policy.md). Frozen, it
     can be computed once per frame of the data set (:meth:`frame_features`); training then runs
     only the head and the U-Net (:meth:`from_features`). The head reads the stacked frames'
     average-pooled maps with two coordinate channels (a 1x1 and a 3x3 convolution), then spatial-
