@@ -356,15 +356,15 @@ def compare_cmd(
     if json_out:
         print(json.dumps(r))
         return
-    n = r["episodes"]
+    n, out = r["episodes"], Console()
     for name, path in (("a", a), ("b", b)):
         lo, hi = r[f"ci95_{name}"]
-        Console().print(f"{name.upper()}: {r[f'successes_{name}']}/{n} = {100 * r[f'successes_{name}'] / n:.1f}% "
-                        f"[{lo:.1f}, {hi:.1f}]  {path}", highlight=False)
-    Console().print(f"won by A alone: {len(r['only_a'])} {r['only_a']}\nwon by B alone: {len(r['only_b'])} "
-                    f"{r['only_b']}\nexact McNemar p = {r['p_value']:.3g}", highlight=False)
+        out.print(f"{name.upper()}: {r[f'successes_{name}']}/{n} = {100 * r[f'successes_{name}'] / n:.1f}% "
+                  f"[{lo:.1f}, {hi:.1f}]  {path}", highlight=False)
+    out.print(f"won by A alone: {len(r['only_a'])} {r['only_a']}\nwon by B alone: {len(r['only_b'])} "
+              f"{r['only_b']}\nexact McNemar p = {r['p_value']:.3g}", highlight=False)
     if r["unpaired_a"] or r["unpaired_b"]:
-        Console().print(f"left out: {r['unpaired_a']} seeds only A finished, {r['unpaired_b']} only B", highlight=False)
+        out.print(f"left out: {r['unpaired_a']} seeds only A finished, {r['unpaired_b']} only B", highlight=False)
 
 
 @app.command("report")

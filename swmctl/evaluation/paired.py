@@ -15,7 +15,7 @@ from typing import Any
 
 from swmctl.errors import SwmctlError
 from swmctl.evaluation.intervals import wilson_interval
-from swmctl.evaluation.records import load_episode_record
+from swmctl.evaluation.records import load_episode_records
 
 
 def mcnemar_exact(only_a: int, only_b: int) -> float:
@@ -36,10 +36,7 @@ def load_outcomes(folder: str | Path) -> dict[int, bool]:
     episodes = folder / "episodes"
     if not episodes.is_dir():
         raise SwmctlError(f"{folder} is not an evaluation folder (no episodes/; run 'swmctl eval --out {folder}')")
-    outcomes = {}
-    for path in sorted(episodes.glob("seed_*.json")):
-        rec = load_episode_record(path)
-        outcomes[int(rec["seed"])] = bool(rec["success"])
+    outcomes = {int(seed): bool(rec["success"]) for seed, rec in load_episode_records(episodes).items()}
     if not outcomes:
         raise SwmctlError(f"{folder} has no finished episodes yet")
     return outcomes

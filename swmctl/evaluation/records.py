@@ -55,3 +55,15 @@ def load_episode_record(path: Path) -> dict[str, Any]:
     if path.name != f"seed_{rec['seed']}.json":
         raise SwmctlError(f"{path}: field 'seed' is {rec['seed']}, not the seed of its file name{hint}")
     return rec
+
+
+def load_episode_records(folder: Path) -> dict[int, dict[str, Any]]:
+    """seed -> record of every ``seed_*.json`` in ``folder`` (an evaluation's ``episodes/``); a
+    malformed one stops with one line (it is never deleted: the user decides whether to remove it
+    and run that episode again). A missing folder has none."""
+    done = {}
+    if folder.is_dir():
+        for p in sorted(folder.glob("seed_*.json")):
+            rec = load_episode_record(p)
+            done[rec["seed"]] = rec
+    return done

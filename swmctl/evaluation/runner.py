@@ -24,7 +24,7 @@ from swmctl.evaluation.envs import check_task, make_eval_env, success_of
 from swmctl.data.manifest import read_json
 from swmctl.evaluation.fingerprints import check_and_record, checkpoint_digests
 from swmctl.evaluation.intervals import wilson_interval
-from swmctl.evaluation.records import load_episode_record
+from swmctl.evaluation.records import load_episode_records
 from swmctl.planning.spec import check_done_threshold, check_objective
 from swmctl.utils.io import atomic_path, write_json_atomic
 from swmctl.utils.threads import choose_threads
@@ -326,17 +326,6 @@ def _from_dict(d: dict[str, Any]) -> EvalConfig:
 
 
 # -- parent side ----------------------------------------------------------------------------------
-def _load_done(folder: Path) -> dict[int, dict[str, Any]]:
-    """The episode records of a resumed evaluation; a malformed one stops with one line (it is
-    never deleted: the user decides whether to remove it and run that episode again)."""
-    done = {}
-    if folder.is_dir():
-        for p in folder.glob("seed_*.json"):
-            rec = load_episode_record(p)
-            done[rec["seed"]] = rec
-    return done
-
-
 def subgoal_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
     """For tasks of several subgoals: episodes that truly did the first one, the agent's subgoal
     switches, how many of them came before the env's own progress said the subgoal they left was
@@ -417,7 +406,7 @@ def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
     policies = {"policy": cfg.policy} if cfg.policy else {f"policy_{i}": p for i, p in enumerate(cfg.subgoal_policies)}
     check_and_record(out, checkpoint_digests(cfg.model, policies, cfg.planner_settings.get("avd")))
     write_json_atomic(cfg_path, cfg.identity())
-    done = {s: r for s, r in _load_done(out / EPISODES).items() if s in set(cfg.seeds)}
+    done = {s: r for s, r in load_episode_records(out / EPISODES).items() if s in set(cfg.seeds)}
     video_seeds = set(list(cfg.seeds)[:max(0, videos)])
     jobs = [(s, str(out / VIDEOS / f"seed_{s}.mp4") if s in video_seeds else None)
             for s in cfg.seeds if s not in done]

@@ -75,8 +75,8 @@ class PolicyConfig:
     # observation encoder: "resnet", a GroupNorm ResNet over the stacked observation frames,
     # trained with the policy; or "swm_features", the frozen image encoder of a trained world
     # model (copied in from PolicyTrainConfig.swm_encoder) read by a small trained head: its
-    # features are computed once per frame before training, so a step costs a fraction of the
-    # ResNet's and many more epochs fit (docs/base-policy.md)
+    # features are computed once per frame before training, and only the head and the U-Net
+    # train (the U-Net still bounds a step's cost; measured worse on stacking, docs/base-policy.md)
     encoder: str = "resnet"
     feature_channels: int = 64  # swm_features: the world model's image-encoder channels
     feature_pool: int = 2  # swm_features: average-pool the feature map by this factor first

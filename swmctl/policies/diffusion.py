@@ -276,11 +276,11 @@ class DiffusionPolicy:
 
 def model_card(policy: DiffusionPolicy, info: Mapping[str, Any]) -> str:
     cfg = policy.config
-    encoder = (f"the frozen image encoder of a world model ({cfg.feature_channels} channels, pooled by "
-               f"{cfg.feature_pool}) and a trained {cfg.head_channels}-channel head"
-               if cfg.encoder == "swm_features" else f"GroupNorm ResNet encoder {list(cfg.encoder_channels)}")
-    frozen = (sum(p.numel() for p in policy.network.encoder.features.parameters())  # type: ignore[union-attr]
-              if cfg.encoder == "swm_features" else 0)
+    encoder, frozen = f"GroupNorm ResNet encoder {list(cfg.encoder_channels)}", 0
+    if policy.network.precomputes_features:
+        encoder = (f"the frozen image encoder of a world model ({cfg.feature_channels} channels, pooled by "
+                   f"{cfg.feature_pool}) and a trained {cfg.head_channels}-channel head")
+        frozen = sum(p.numel() for p in policy.network.encoder.features.parameters())  # type: ignore[union-attr]
     trained = policy.num_parameters() - frozen
     lines = [f"# swmctl base diffusion policy: {cfg.task} ({cfg.world})", "",
              f"- network: {policy.num_parameters() / 1e6:.2f} M parameters ({trained / 1e6:.2f} M trained); "

@@ -35,6 +35,15 @@ class ResBlock2d(nn.Module):
         return F.relu(self.norm2(self.conv2(y)) + self.skip(x))
 
 
+def with_coordinates(x: torch.Tensor) -> torch.Tensor:
+    """(B, C, h, w) -> (B, C + 2, h, w): two channels of the row and column position in [-1, 1],
+    so that convolutions see absolute position."""
+    b, _, h, w = x.shape
+    ys = torch.linspace(-1, 1, h, device=x.device, dtype=x.dtype).view(1, 1, h, 1).expand(b, 1, h, w)
+    xs = torch.linspace(-1, 1, w, device=x.device, dtype=x.dtype).view(1, 1, 1, w).expand(b, 1, h, w)
+    return torch.cat([x, ys, xs], 1)
+
+
 class SpatialSoftmax(nn.Module):
     """Expected (x, y) image position of each of ``k`` learned keypoint maps: (B, 2k) in [-1, 1]."""
 
@@ -79,10 +88,7 @@ class ObsEncoder(nn.Module):
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         b, t, c, h, w = frames.shape
-        x = frames.reshape(b, t * c, h, w) * 2 - 1
-        ys = torch.linspace(-1, 1, h, device=x.device, dtype=x.dtype).view(1, 1, h, 1).expand(b, 1, h, w)
-        xs = torch.linspace(-1, 1, w, device=x.device, dtype=x.dtype).view(1, 1, 1, w).expand(b, 1, h, w)
-        x = self.stages(self.stem(torch.cat([x, ys, xs], 1)))
+        x = self.stages(self.stem(with_coordinates(frames.reshape(b, t * c, h, w) * 2 - 1)))
         return self.out(torch.cat([self.keypoints(x), x.mean((2, 3))], 1))
 
 
@@ -123,10 +129,7 @@ class SWMFeatureEncoder(nn.Module):
     def from_features(self, feats: torch.Tensor) -> torch.Tensor:
         """(B, obs_steps, C, h', w') maps of :meth:`frame_features` -> (B, obs_feature_dim)."""
         b, t, c, h, w = feats.shape
-        x = feats.reshape(b, t * c, h, w)
-        ys = torch.linspace(-1, 1, h, device=x.device, dtype=x.dtype).view(1, 1, h, 1).expand(b, 1, h, w)
-        xs = torch.linspace(-1, 1, w, device=x.device, dtype=x.dtype).view(1, 1, 1, w).expand(b, 1, h, w)
-        x = self.head(torch.cat([x, ys, xs], 1))
+        x = self.head(with_coordinates(feats.reshape(b, t * c, h, w)))
         return self.out(torch.cat([self.keypoints(x), x.mean((2, 3))], 1))
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
