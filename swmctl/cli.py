@@ -204,7 +204,10 @@ def train(
     lora: bool = typer.Option(False, "--lora", help="Fine-tune with LoRA adapters (peft)."),
     init_from: Optional[Path] = typer.Option(None, help="Fine-tune a trained world model (a run folder or checkpoint, "
                                              "e.g. swmctl/pretrained/swm_langtable) on --saqa: its weights and "
-                                             "tokenizer, a fresh optimiser and learning-rate schedule."),
+                                             "tokenizer, a fresh optimiser and learning-rate schedule. With --kind "
+                                             "policy: a trained base policy (e.g. swmctl/pretrained/"
+                                             "policy_stack_blue_yellow), its network, weights and action "
+                                             "normalisation, to train longer or on new data."),
     eval_only: bool = typer.Option(False, "--eval-only", help="Only evaluate --model on --saqa: accuracy per "
                                    "family and horizon bucket, in and out of distribution, calibration (ECE)."),
     model: Optional[Path] = typer.Option(None, help="Trained run folder (with --eval-only)."),

@@ -31,7 +31,7 @@ class TrainRequest:
     seed: int | None = None
     base_model: Path | None = None  # swm: a local Hugging Face checkpoint
     lora: bool = False  # swm with base_model
-    init_from: Path | None = None  # swm: fine-tune a trained world model
+    init_from: Path | None = None  # swm: a trained world model; policy: a trained base policy
     eval_only: bool = False  # swm: evaluate ``model`` on ``saqa`` instead of training
     model: Path | None = None  # with eval_only
     json_out: bool = False  # with eval_only
@@ -44,6 +44,8 @@ def run_training(req: TrainRequest) -> Any:
     if req.kind not in KINDS:
         raise SwmctlError(f"--kind must be swm, policy, idql or avd, got {req.kind!r}")
     budget = {"max_minutes": req.max_minutes, "max_steps": req.max_steps, "seed": req.seed}
+    if req.init_from is not None and req.kind not in ("swm", "policy"):
+        raise SwmctlError(f"--init-from applies to --kind swm (a world model) and policy (a base policy), not {req.kind}")
     if req.kind == "idql":
         from swmctl.policies.commands import run_train_idql
 
@@ -56,7 +58,7 @@ def run_training(req: TrainRequest) -> Any:
         from swmctl.policies.commands import run_train_policy
 
         return run_train_policy(req.data, req.task, req.out, req.config, **budget, progress=req.progress,
-                                resume=True)
+                                resume=True, init_from=req.init_from)
     from swmctl.model import commands
 
     if req.eval_only:

@@ -66,3 +66,12 @@ def test_train_request_routes_to_the_trainer_of_its_kind(monkeypatch, tmp_path):
     assert kwargs == {"max_minutes": None, "max_steps": 5, "seed": 1, "progress": False}
     with pytest.raises(SwmctlError, match="--kind must be swm, policy, idql or avd"):
         run_training(TrainRequest(kind="vae"))
+    # --init-from goes to the policy trainer, and is refused (not ignored) by the baselines
+    monkeypatch.setattr(policy_commands, "run_train_policy", lambda *a, **k: seen.update(policy=(a, k)) or "policy")
+    assert run_training(TrainRequest(kind="policy", data=[tmp_path], task="stack_blue_yellow", out=tmp_path / "o",
+                                     init_from=tmp_path / "base")) == "policy"
+    assert seen["policy"][1]["init_from"] == tmp_path / "base"
+    for kind in ("idql", "avd"):
+        with pytest.raises(SwmctlError, match="--init-from applies to --kind swm"):
+            run_training(TrainRequest(kind=kind, data=[tmp_path], task="stack_blue_yellow", out=tmp_path / "o",
+                                      init_from=tmp_path / "base"))

@@ -343,6 +343,50 @@ def test_auxiliary_state_targets_train_the_encoder_and_are_checked(store, tmp_pa
         assert "\n" not in str(e.value)
 
 
+
+def test_init_from_starts_at_the_checkpoint_with_its_normalisation_and_a_fresh_schedule(store, tmp_path):
+    train_policy([store], TASK, tmp_path / "first", TINY_RUN, max_steps=6, progress=False)
+    first = DiffusionPolicy.load(tmp_path / "first" / "last")
+    # another network size in the config is refused: the network is the checkpoint's
+    with pytest.raises(SwmctlError, match="leave out model options") as e:
+        train_policy([store], TASK, tmp_path / "o", {**TINY_RUN, "init_from": str(tmp_path / "first")},
+                     progress=False)
+    assert "\n" not in str(e.value)
+    run = {k: v for k, v in TINY_RUN.items() if k != "model"}
+    # new data whose actions span half the range: the checkpoint's normalisation is kept all the same
+    eps = [synthetic_episode(s, 6 + s % 4) for s in range(20, 30)]
+    for ep in eps:
+        ep.actions[:] = 0.5 * ep.actions
+    new_data = write_store(tmp_path / "half", eps)
+    logs = []
+    summary = train_policy([new_data], TASK, tmp_path / "ft", {**run, "init_from": str(tmp_path / "first"),
+                                                                "lr": 1e-9},
+                           max_steps=6, progress=False, on_log=logs.append)
+    # a fresh run (step 1 onwards, warm-up from the start) whose held-out split is the seed's
+    assert logs[0]["step"] == 1 and logs[0]["lr"] < run["lr"] and summary["val_episodes"] == 1
+    ft = DiffusionPolicy.load(tmp_path / "ft" / "last")
+    assert ft.config.to_dict() == first.config.to_dict()
+    assert ft.normalization.action == first.normalization.action
+    assert MinMaxNormalizer.fit(np.concatenate([ep.actions for ep in eps])) != first.normalization.action
+    # at a vanishing learning rate the weights stay the checkpoint's (a random start would not)
+    a, b = first.network.state_dict(), ft.network.state_dict()
+    assert all(torch.allclose(a[k], b[k], atol=1e-5) for k in a)
+    assert "fine-tuned from" in (tmp_path / "ft" / "last" / "README.md").read_text()
+    assert "init_from" in (tmp_path / "ft" / "config.yaml").read_text()
+    # the checkpoint must be for the same task and auxiliary targets; a wrong path is one line
+    cases = [
+        ({**run, "init_from": str(tmp_path / "missing")}, TASK, "no such policy folder"),
+        ({**run, "init_from": str(tmp_path / "first"), "aux_state_keys": ["peg_xy"]}, TASK,
+         "trained with aux_state_keys"),
+    ]
+    for cfg, task, msg in cases:
+        with pytest.raises(SwmctlError, match=msg) as e:
+            train_policy([store], task, tmp_path / "o2", cfg, max_steps=2, progress=False)
+        assert "\n" not in str(e.value)
+    with pytest.raises(SwmctlError, match="no such policy folder"):
+        run_train_policy(store, TASK, tmp_path / "o3", init_from=tmp_path / "missing")
+    assert not (tmp_path / "o3").exists()
+
 # --- the frozen world-model encoder -------------------------------------------------------------
 @pytest.fixture(scope="module")
 def tiny_swm(tmp_path_factory):

@@ -28,6 +28,7 @@ from transformers import PretrainedConfig, PreTrainedModel
 
 from swmctl.model import colour_prior
 from swmctl.model.colour_prior import BINS as HUE_BINS
+from swmctl.utils.coords import with_coordinates
 
 
 class EmbeddedSWMConfig(PretrainedConfig):
@@ -97,10 +98,7 @@ class ConvEncoder(nn.Module):
             nn.Conv2d(c, c, 1))
 
     def forward(self, img: torch.Tensor) -> torch.Tensor:
-        b, _, h, w = img.shape
-        ys = torch.linspace(-1, 1, h, device=img.device, dtype=img.dtype).view(1, 1, h, 1).expand(b, 1, h, w)
-        xs = torch.linspace(-1, 1, w, device=img.device, dtype=img.dtype).view(1, 1, 1, w).expand(b, 1, h, w)
-        return self.net(torch.cat([img, ys, xs], 1))
+        return self.net(with_coordinates(img))
 
 
 class QuestionEncoder(nn.Module):

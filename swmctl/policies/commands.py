@@ -32,10 +32,11 @@ def check_train_args(kind: str, data: Sequence[str | os.PathLike] | str | os.Pat
 def locked_train_run(kind: str, run_kind: str, config_type: Any,
                      data: Sequence[str | os.PathLike] | str | os.PathLike | None, task: str | None,
                      out: str | os.PathLike | None, config: str | os.PathLike | None, max_minutes: float | None,
-                     max_steps: int | None, seed: int | None, needs_task: bool = True) -> Iterator[tuple[list, Any]]:
+                     max_steps: int | None, seed: int | None, needs_task: bool = True,
+                     overrides: dict[str, Any] | None = None) -> Iterator[tuple[list, Any]]:
     """What every ``swmctl train --kind KIND`` (policy, idql, avd) does before training: one-line
     checks of the arguments and budget, the run's config (``config_type.from_yaml`` of the YAML with
-    the command-line overrides), a check that ``out`` holds no other kind of output (``run_kind``),
+    the command-line overrides, then ``overrides``' non-None values), a check that ``out`` holds no other kind of output (``run_kind``),
     and the run folder locked for the trainer (a second trainer in it would interleave checkpoints).
     Yields (collection folders, config)."""
     from swmctl.model.commands import check_budget_options
@@ -44,7 +45,8 @@ def locked_train_run(kind: str, run_kind: str, config_type: Any,
 
     dirs = check_train_args(kind, data, task, out, needs_task=needs_task)
     check_budget_options(max_minutes, max_steps, seed)
-    cfg = config_type.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed})
+    cfg = config_type.from_yaml(config, {"max_minutes": max_minutes, "max_steps": max_steps, "seed": seed,
+                                         **(overrides or {})})
     check_out_folder(out, run_kind)
     with FolderLock(out):  # type: ignore[arg-type]
         yield dirs, cfg
@@ -53,16 +55,23 @@ def locked_train_run(kind: str, run_kind: str, config_type: Any,
 def run_train_policy(data: Sequence[str | os.PathLike] | str | os.PathLike | None, task: str | None,
                      out: str | os.PathLike | None, config: str | os.PathLike | None = None,
                      max_minutes: float | None = None, max_steps: int | None = None, seed: int | None = None,
-                     progress: bool = True, resume: bool = True) -> dict[str, Any]:
+                     progress: bool = True, resume: bool = True,
+                     init_from: str | os.PathLike | None = None) -> dict[str, Any]:
     """Train (or resume) the base diffusion policy of ``task`` on the collection folder(s) ``data``
     into the run folder ``out``; ``config`` is a YAML file of :class:`PolicyTrainConfig` options,
-    and the other options override it when not None. Prints one summary line; returns the
+    and the other options override it when not None (``init_from``: a trained base policy to
+    start from, the config's ``init_from``). Prints one summary line; returns the
     summary dict of :func:`swmctl.policies.train.train_policy`."""
     from swmctl.policies.config import PolicyTrainConfig
     from swmctl.policies.train import train_policy
 
+    if init_from is not None:
+        from swmctl.policies.proposer import resolve_policy_checkpoint
+
+        resolve_policy_checkpoint(init_from)  # a wrong path fails before the data is read
     with locked_train_run("policy", "policy run", PolicyTrainConfig, data, task, out, config, max_minutes,
-                          max_steps, seed) as (dirs, cfg):
+                          max_steps, seed, overrides={"init_from": None if init_from is None else str(init_from)}) \
+            as (dirs, cfg):
         summary = train_policy(dirs, task, out, cfg, progress=progress, resume=resume)
     best = summary["best_val_loss"]
     state = "stopped (resume by re-running)" if summary["interrupted"] else "trained"

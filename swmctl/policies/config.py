@@ -177,6 +177,10 @@ class PolicyTrainConfig:
     # model.encoder swm_features: the world-model run (or checkpoint) whose image encoder is
     # copied into the policy and frozen; a resumed run keeps the copy it has
     swm_encoder: str | None = None
+    # a trained base policy (run folder or checkpoint) to start from: its network, weights and action
+    # normalisation, with a fresh optimiser and schedule (train longer, or on new data); a resumed
+    # run keeps its own weights
+    init_from: str | None = None
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike | None,
@@ -224,6 +228,13 @@ class PolicyTrainConfig:
         model = PolicyConfig.from_dict(self.model)  # unknown model keys fail here, before any data is read
         if self.swm_encoder is not None and not isinstance(self.swm_encoder, str):
             raise SwmctlError(f"swm_encoder must be a path, got {self.swm_encoder!r}")
+        if self.init_from is not None:
+            if not isinstance(self.init_from, str) or not self.init_from:
+                raise SwmctlError(f"init_from must be a path, got {self.init_from!r}")
+            if self.model or self.swm_encoder is not None:
+                raise SwmctlError("init_from takes the network from its checkpoint: leave out model options "
+                                  "and swm_encoder")
+            return
         if (model.encoder == "swm_features") != (self.swm_encoder is not None):
             raise SwmctlError("model.encoder swm_features and swm_encoder (a world-model run) go together: "
                               "give both or neither")
@@ -232,6 +243,7 @@ class PolicyTrainConfig:
         d = asdict(self)
         d["betas"] = list(self.betas)
         d["aux_state_keys"] = list(self.aux_state_keys)
-        if d["swm_encoder"] is None:  # left out, so configs (and table cell keys) from before it are unchanged
-            del d["swm_encoder"]
+        for key in ("swm_encoder", "init_from"):
+            if d[key] is None:  # left out, so configs (and table cell keys) from before them are unchanged
+                del d[key]
         return d

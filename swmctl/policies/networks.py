@@ -14,6 +14,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from swmctl.policies.config import PolicyConfig
+from swmctl.utils.coords import with_coordinates
 
 
 # --- observation encoder ------------------------------------------------------------------------
@@ -33,15 +34,6 @@ class ResBlock2d(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         y = F.relu(self.norm1(self.conv1(x)))
         return F.relu(self.norm2(self.conv2(y)) + self.skip(x))
-
-
-def with_coordinates(x: torch.Tensor) -> torch.Tensor:
-    """(B, C, h, w) -> (B, C + 2, h, w): two channels of the row and column position in [-1, 1],
-    so that convolutions see absolute position."""
-    b, _, h, w = x.shape
-    ys = torch.linspace(-1, 1, h, device=x.device, dtype=x.dtype).view(1, 1, h, 1).expand(b, 1, h, w)
-    xs = torch.linspace(-1, 1, w, device=x.device, dtype=x.dtype).view(1, 1, 1, w).expand(b, 1, h, w)
-    return torch.cat([x, ys, xs], 1)
 
 
 class SpatialSoftmax(nn.Module):

@@ -258,6 +258,7 @@ class _RunPlan:
     train_keys: list[EpisodeKey]
     val_keys: list[EpisodeKey]
     saved: DiffusionPolicy | None  # last/ of the run being resumed
+    init: DiffusionPolicy | None = None  # the checkpoint a fresh run starts from (init_from)
 
 
 def _plan_run(dirs: Sequence[str], task: str, cfg: PolicyTrainConfig, resume_from: Path | None) -> _RunPlan:
@@ -290,6 +291,9 @@ def _plan_run(dirs: Sequence[str], task: str, cfg: PolicyTrainConfig, resume_fro
             raise SwmctlError(f"the data of {resume_from.parent} changed: its held-out episodes are no longer there")
         return _RunPlan(saved.config, train_keys, val_keys, saved)
     train_keys, val_keys = split_episodes(keys, cfg.val_episodes, cfg.seed)
+    if cfg.init_from is not None:
+        init = load_init_policy(cfg.init_from, world, task, cfg.aux_state_keys)
+        return _RunPlan(init.config, train_keys, val_keys, None, init)
     pcfg = PolicyConfig.from_dict({**PolicyConfig(image_size=spec.image_size).to_dict(), **cfg.model,
                                    "world": world, "task": task, "source_image_size": spec.source_image_size,
                                    "action_dim": spec.action_dim, "action_low": spec.action_low,
@@ -298,6 +302,22 @@ def _plan_run(dirs: Sequence[str], task: str, cfg: PolicyTrainConfig, resume_fro
                                    "aux_state_keys": tuple(cfg.aux_state_keys)})
     pcfg.check()  # bad network options fail before the data is read
     return _RunPlan(pcfg, train_keys, val_keys, None)
+
+
+def load_init_policy(path: str, world: str, task: str, aux_state_keys: Sequence[str]) -> DiffusionPolicy:
+    """The base policy a fresh run starts from (``init_from``), checked against the run's data and
+    config: the same world and task (its action normalisation and conditioning are kept), and the
+    same auxiliary targets (its auxiliary head is kept)."""
+    from swmctl.policies.proposer import resolve_policy_checkpoint
+
+    init = DiffusionPolicy.load(resolve_policy_checkpoint(path))
+    if init.config.world != world or init.config.task != task:
+        raise SwmctlError(f"init_from {path} is a policy for {init.config.task!r} ({init.config.world}), "
+                          f"not {task!r} ({world})")
+    if tuple(init.config.aux_state_keys) != tuple(aux_state_keys):
+        raise SwmctlError(f"init_from {path} was trained with aux_state_keys {list(init.config.aux_state_keys)}, "
+                          f"the config says {list(aux_state_keys)}")
+    return init
 
 
 def _fit_to_data(plan: _RunPlan, train: PolicyData, val: PolicyData) -> tuple[PolicyConfig, PolicyNormalization]:
@@ -310,8 +330,11 @@ def _fit_to_data(plan: _RunPlan, train: PolicyData, val: PolicyData) -> tuple[Po
         if d.source_size != tuple(pcfg.source_image_size):
             raise SwmctlError(f"episodes were recorded at {d.source_size[0]}x{d.source_size[1]}, but {pcfg.world} "
                               f"policies take {pcfg.source_image_size[0]}x{pcfg.source_image_size[1]} camera frames")
-    if plan.saved is not None:
-        return pcfg, plan.saved.normalization
+    kept = plan.saved if plan.saved is not None else plan.init
+    if kept is not None:
+        if train.states.shape[1] != pcfg.state_dim:
+            raise SwmctlError(f"the policy reads {pcfg.state_dim} state dims, the data has {train.states.shape[1]}")
+        return pcfg, kept.normalization
     state_dim = int(train.states.shape[1])
     aux_dim = int(train.aux.shape[1]) if train.aux is not None else 0
     pcfg = PolicyConfig.from_dict({**pcfg.to_dict(), "state_dim": state_dim, "aux_dim": aux_dim})
@@ -375,11 +398,13 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
     world = pcfg.world
 
     frozen_encoder = None
-    if pcfg.encoder == "swm_features" and plan.saved is None:  # a resumed run keeps its own copy
+    if pcfg.encoder == "swm_features" and plan.saved is None and plan.init is None:  # else the checkpoint's copy
         assert cfg.swm_encoder is not None  # PolicyTrainConfig.check
         pcfg, frozen_encoder = copy_swm_encoder(pcfg, cfg.swm_encoder)
     torch.manual_seed(cfg.seed)  # weight initialisation
     network = PolicyNetwork(pcfg).to(device)
+    if plan.init is not None:  # before the EMA copies the network: both start at the checkpoint
+        network.load_state_dict(plan.init.network.state_dict())
     if frozen_encoder is not None:
         network.encoder.features.load_state_dict(frozen_encoder)  # type: ignore[union-attr]
     policy = DiffusionPolicy(network, norm)
@@ -394,6 +419,8 @@ def train_policy(data_dirs: Sequence[str | os.PathLike] | str | os.PathLike, tas
     n_params = policy.num_parameters()
     info = {"data": ", ".join(dirs), "training episodes": len(train_keys), "held-out episodes": len(val_keys),
             "training windows": len(train_data.windows)}
+    if cfg.init_from is not None:
+        info["fine-tuned from"] = str(cfg.init_from)
     train_feats = val_feats = None
     if network.precomputes_features:  # frozen: once per frame, then every step reads them
         t_feat = time.perf_counter()
