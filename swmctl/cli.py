@@ -39,7 +39,8 @@ def collect(
                                          "world-model data) | expert (scripted oracle of --task) | random (uniform "
                                          "actions) | noisy (oracle with noise) | mix (OGBench: noisy expert on "
                                          "even seeds, play on odd, the paper's suboptimal data) | diffusion "
-                                         "(--policy-run)."),
+                                         "(--policy-run) | planner (OGBench: a world model's MPPI agent, "
+                                         "--policy-run)."),
     task: Optional[str] = typer.Option(None, help="Task name: LangTable push_red_moon_to_blue_cube, reach_blue_cube, "
                                        "separate_green_star; OGBench reach_red, stack_blue_yellow. Required for "
                                        "expert and noisy."),
@@ -68,7 +69,10 @@ def collect(
                                                "Default: the world's mix (half base-policy samples with "
                                                "--policy-run)."),
     policy_run: Optional[Path] = typer.Option(None, help="--policy diffusion: the base-policy run folder "
-                                              "('swmctl train --kind policy'); its samples also become branches."),
+                                              "('swmctl train --kind policy'); its samples also become branches. "
+                                              "--policy planner: the world-model run whose MPPI agent drives "
+                                              "the trunk, so that the states where it plans become branch "
+                                              "points."),
     random_floor: bool = typer.Option(False, "--random-floor", help="OGBench: render each episode on a floor "
                                       "of its own random colour (a function of the seed), never near the --ood "
                                       "floor's hue, so a world model learns that the floor does not matter."),
@@ -78,7 +82,8 @@ def collect(
 
     Resumable: finished episodes are kept, and re-running the same command skips them.
     Policies: expert | noisy | random | play | mix (OGBench) | diffusion (a trained base policy
-    with --noise-scale action noise, replanning every 4 actions as the planners do).
+    with --noise-scale action noise, replanning every 4 actions as the planners do) | planner
+    (OGBench: the MPPI agent of a trained world model, the same way).
     """
     from swmctl.data.collect import collect as run_collect
     from swmctl.data.collect_checks import DEFAULT_POLICY, check_collect_request, default_collect_out

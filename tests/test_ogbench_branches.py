@@ -315,3 +315,70 @@ def test_graded_outcomes_are_the_cubes_metric_quantities(tmp_path) -> None:  # n
     assert seen == graded
     for r in np.flatnonzero(ds.branch_ids < 0)[:5]:
         assert np.isnan(float(batcher.make_batch([np.array([r])]).graded[0]))
+
+
+@pytest.fixture(scope="module")
+def tiny_reach_model(tmp_path_factory):  # noqa: ANN001, ANN201
+    """An untrained OGBench world model that knows the reach spec's questions."""
+    import torch
+
+    from swmctl.model.actions import ActionStats
+    from swmctl.model.swm import SemanticWorldModel
+    from swmctl.planning.spec import load_task_spec, spec_questions
+
+    torch.manual_seed(0)
+    m = SemanticWorldModel.build(list(spec_questions(load_task_spec("ogbench", "reach_red"))),
+                                 ActionStats.from_bounds(-1, 1, dim=5), "ogbench", (224, 224), image_size=(56, 56),
+                                 max_actions=16, d_model=16, conv_channels=16, head_hidden=16)
+    path = tmp_path_factory.mktemp("og_swm") / "tiny"
+    m.save(path, {"note": "untrained, for tests"})
+    return path
+
+
+def _planner_trunk(model, seed: int, **kw):  # noqa: ANN001, ANN003, ANN202
+    from swmctl.data.collect import load_trunk_proposer
+
+    cfg = _cfg(policy="planner", policy_run=str(model), task="reach_red", max_steps=8, **kw)
+    return WORLD.collect_episode(cfg, seed, proposer=load_trunk_proposer(cfg))[0]
+
+
+def test_a_world_models_planner_drives_the_trunk(tiny_reach_model, tmp_path) -> None:  # noqa: ANN001
+    from swmctl.data.collect import collect, prepare_config
+
+    plain = _planner_trunk(tiny_reach_model, 5, noise_scale=0.0)
+    again = _planner_trunk(tiny_reach_model, 5, noise_scale=0.0)
+    branched = _planner_trunk(tiny_reach_model, 5, noise_scale=0.0, branches=2, branch_every=4, branch_horizon=4)
+    other = _planner_trunk(tiny_reach_model, 6, noise_scale=0.0)
+    assert plain.attrs["policy"] == "planner" and plain.num_steps == 8 and plain.rgb.shape[0] == 9
+    # the plans draw from the seed's stream: the same seed gives the same trunk, with or without branches
+    assert np.array_equal(plain.actions, again.actions) and np.array_equal(plain.actions, branched.actions)
+    assert not np.array_equal(plain.actions[:4], other.actions[:4])
+    assert np.abs(plain.actions).max() <= 1.0 and np.abs(plain.actions).max() > 0
+    br = branched.branches
+    assert [br.kinds[k] for k in br.kind] == branch_plan(2) * 2  # the world's mix: no samples to branch on
+    # through the collector: the run resolves to its real path, and the trunk is what the manifest says
+    collect(prepare_config(_cfg(policy="planner", policy_run=str(tiny_reach_model), task="reach_red", max_steps=4,
+                                noise_scale=0.0)), [5], tmp_path / "c")
+    import json
+
+    manifest = json.loads((tmp_path / "c" / "manifest.json").read_text())
+    assert manifest["config"]["policy"] == "planner" and Path(manifest["config"]["policy_run"]).is_absolute()
+
+
+def test_planner_trunk_inputs_are_one_line_errors(tiny_reach_model, tmp_path) -> None:  # noqa: ANN001
+    from swmctl.data.collect import prepare_config
+    from swmctl.errors import SwmctlError
+
+    cases = [
+        (dict(policy="planner", task="reach_red"), "--policy planner needs --policy-run"),
+        (dict(policy="planner", task="reach_red", policy_run=str(tiny_reach_model), branches=2, branch_every=4,
+              branch_kinds=("policy", "random")), "branch kind 'policy' needs"),
+        (dict(policy="planner", task="reach_red", policy_run=str(tmp_path / "missing")), "no such model folder"),
+        (dict(policy="planner", policy_run=str(tiny_reach_model)), "needs --task"),
+        (dict(policy="expert", task="reach_red", policy_run=str(tiny_reach_model)), "only applies to --policy"),
+    ]
+    for kw, msg in cases:
+        kw.setdefault("max_steps", 4)
+        with pytest.raises(SwmctlError, match=msg) as e:
+            prepare_config(CollectConfig(env="ogbench", **kw))
+        assert "\n" not in str(e.value)

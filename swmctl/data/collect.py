@@ -73,18 +73,30 @@ _WORLD_CACHE: dict[str, Any] = {}
 _PROPOSERS: dict[str, Any] = {}
 
 
+def load_trunk_proposer(cfg: CollectConfig) -> Any:
+    """What drives a proposed trunk: a base policy (``--policy diffusion``) or a world model's
+    planning agent (``--policy planner``), from ``cfg.policy_run``."""
+    if cfg.policy == "planner":
+        from swmctl.planning.trunk import PlannerProposer
+
+        assert cfg.task is not None  # the world's check_config
+        # the eval's plan length (16), whatever the branches' length
+        return PlannerProposer(cfg.policy_run, cfg.env, cfg.task)  # type: ignore[arg-type]
+    from swmctl.policies.proposer import load_proposer
+
+    return load_proposer(cfg.policy_run, cfg.env, cfg.branch_horizon)  # type: ignore[arg-type]
+
+
 def _proposer(cfg: CollectConfig) -> Any:
-    """The base-policy proposer of ``--policy diffusion`` (loaded once per worker)."""
+    """The trunk's proposer of ``--policy diffusion | planner`` (loaded once per worker)."""
     if not cfg.policy_run:
         return None
     p = _PROPOSERS.get(cfg.policy_run)
     if p is None:
         import torch
 
-        from swmctl.policies.proposer import load_proposer
-
         torch.set_num_threads(1)  # collect workers run side by side
-        p = _PROPOSERS[cfg.policy_run] = load_proposer(cfg.policy_run, cfg.env, cfg.branch_horizon)
+        p = _PROPOSERS[cfg.policy_run] = load_trunk_proposer(cfg)
     return p
 
 
@@ -185,15 +197,13 @@ def pack_pending(out: Path, manifest: dict[str, Any], pending: list[Path], env_m
 
 
 def prepare_config(cfg: CollectConfig) -> CollectConfig:
-    """The world's checks and defaults, and a base-policy run resolved to its real path (a
-    missing run is a one-line error before any work, not a crash in a worker)."""
+    """The world's checks and defaults, and a trunk's run (base policy or world model) resolved
+    to its real path (a missing run is a one-line error before any work, not a crash in a worker)."""
     cfg = get_world(cfg.env).check_config(cfg)
     if cfg.policy_run:
-        from swmctl.policies.proposer import load_proposer
-
-        # loaded once here so that a folder that is not a base policy of this world fails in one
-        # line now; the workers load their own copies
-        load_proposer(cfg.policy_run, cfg.env, cfg.branch_horizon)
+        # loaded once here so that a folder that is not a base policy (or world model) of this
+        # world fails in one line now; the workers load their own copies
+        load_trunk_proposer(cfg)
         cfg = replace(cfg, policy_run=os.path.realpath(cfg.policy_run))
     return cfg
 

@@ -11,7 +11,7 @@ from swmctl.errors import SwmctlError
 from swmctl.utils import validate
 
 NOISY_POLICIES = ("noisy", "mix")  # the policies that take --noise-scale / --random-prob
-NOISE_ONLY_POLICIES = ("diffusion",)  # a base policy with Gaussian action noise: --noise-scale only
+NOISE_ONLY_POLICIES = ("diffusion", "planner")  # a proposed trunk with Gaussian action noise: --noise-scale only
 
 
 # Without --policy, collect what trains a world model best for no task in particular: scripted

@@ -16,7 +16,9 @@ trained base policy (``cfg.policy_run``) drives the trunk as in a closed-loop ev
 frames it reads are rendered as :class:`~swmctl.envs.ogbench_cube.gym_env.CubeWorldEnv` renders
 them, a proposal every ``POLICY_EXECUTE`` actions, Gaussian noise ``cfg.noise_scale`` on each
 executed action), so that the states and chunks a planner scores are in the data; half of each
-point's branches are then the base's own samples.
+point's branches are then the base's own samples. ``planner``: the same, with the MPPI agent of a
+world model (``cfg.policy_run`` names its run, :mod:`swmctl.planning.trunk`) proposing, so that
+the states where the planner fails become the next model's branch points.
 
 ``cfg.extra``: ``{"render": "replay"}`` (default: replay with shadows off, the arm links hidden
 and no MSAA), ``"replay_full"`` (replay with OGBench's default visuals) or ``"inline"`` (OGBench's
@@ -50,8 +52,10 @@ from swmctl.envs.ogbench_cube.tasks import CUBE_NAMES, Task, parse_task
 from swmctl.errors import SwmctlError
 
 MAX_STEPS = 200  # paper: 200 steps at 10 Hz
-POLICIES: tuple[str, ...] = ("expert", "noisy", "play", "random", "mix", "diffusion")
-NEEDS_TASK = ("expert", "noisy", "mix", "diffusion")
+POLICIES: tuple[str, ...] = ("expert", "noisy", "play", "random", "mix", "diffusion", "planner")
+NEEDS_TASK = ("expert", "noisy", "mix", "diffusion", "planner")
+# trunks driven by a proposer that reads the rendered frames (cfg.policy_run names what proposes)
+PROPOSED = ("diffusion", "planner")
 POLICY_EXECUTE = 4  # --policy diffusion: actions executed per proposal (the planners' loop)
 # --policy diffusion: std of the Gaussian noise on each executed action (actions lie in [-1, 1]);
 # the base's own samples already vary, the noise only widens the states the trunk visits
@@ -107,16 +111,20 @@ class OGBenchCubeWorld:
     def check_config(self, cfg: CollectConfig) -> CollectConfig:
         if cfg.policy not in POLICIES:
             raise SwmctlError(f"unknown policy {cfg.policy!r} for env ogbench: choose one of {', '.join(POLICIES)}")
-        diffusion = cfg.policy == "diffusion"
-        if diffusion and not cfg.policy_run:
+        diffusion = cfg.policy in PROPOSED
+        if cfg.policy == "diffusion" and not cfg.policy_run:
             raise SwmctlError("--policy diffusion needs --policy-run RUN_DIR (a base policy made by "
                               "'swmctl train --kind policy')")
+        if cfg.policy == "planner" and not cfg.policy_run:
+            raise SwmctlError("--policy planner needs --policy-run RUN_DIR (a world model made by 'swmctl train', "
+                              "whose MPPI agent drives the trunk)")
         if not diffusion and cfg.policy_run:
-            raise SwmctlError(f"--policy-run only applies to --policy diffusion, not {cfg.policy}")
+            raise SwmctlError(f"--policy-run only applies to --policy diffusion and planner, not {cfg.policy}")
         cfg.check_branches()
         from swmctl.envs.ogbench_cube.branches import KINDS as BRANCH_KINDS
 
-        cfg.check_branch_kinds(BRANCH_KINDS, has_policy=diffusion)
+        # a planner trunk plans one chunk at a time: it has no samples to branch on
+        cfg.check_branch_kinds(BRANCH_KINDS, has_policy=cfg.policy == "diffusion")
         task: str | None = None
         if cfg.task is not None:
             task = parse_task(cfg.task).name
@@ -130,7 +138,7 @@ class OGBenchCubeWorld:
                 raise SwmctlError(f"need noise_scale >= 0 and 0 <= random_prob <= 1, got {noise}, {rand}")
         elif diffusion:
             if rand is not None:
-                raise SwmctlError("--random-prob applies to policies noisy and mix, not 'diffusion'")
+                raise SwmctlError(f"--random-prob applies to policies noisy and mix, not {cfg.policy!r}")
             noise = DEFAULT_POLICY_NOISE if noise is None else float(noise)
             if not (np.isfinite(noise) and noise >= 0):
                 raise SwmctlError(f"--noise-scale must be a finite number >= 0, got {cfg.noise_scale}")
@@ -162,12 +170,13 @@ class OGBenchCubeWorld:
 
     def collect_episode(self, cfg: CollectConfig, seed: int, proposer: Any = None) -> tuple[Episode, EpisodeTimings]:
         """One trunk episode (and its branches when ``cfg.branches``); ``proposer`` (a
-        :class:`~swmctl.policies.proposer.PolicyProposer`) drives ``--policy diffusion``."""
+        :class:`~swmctl.policies.proposer.PolicyProposer`, or for ``planner`` a
+        :class:`~swmctl.planning.trunk.PlannerProposer`) drives ``--policy diffusion | planner``."""
         from swmctl.envs.ogbench_cube.render import get_renderer
 
         cfg = self.check_config(cfg)
-        if (cfg.policy == "diffusion") != (proposer is not None):
-            raise SwmctlError("--policy diffusion, and only it, needs a base-policy proposer")
+        if (cfg.policy in PROPOSED) != (proposer is not None):
+            raise SwmctlError("--policy diffusion and planner, and only they, need a proposer")
         t_start = time.perf_counter()
         timings = EpisodeTimings()
         policy_name = sub_policy(cfg.policy, seed)
@@ -335,7 +344,7 @@ def simulate_policy(cfg: CollectConfig, seed: int, proposer: Any) -> SimResult:
     env = _policy_env(cfg.ood)
     if cfg.branches:
         shadow_env()
-    assert cfg.task is not None  # check_config: diffusion needs --task
+    assert cfg.task is not None  # check_config: a proposed trunk needs --task
     task = parse_task(cfg.task)
     t0 = time.perf_counter()
     np.random.seed(seed)  # the expert oracles of the branch points draw from the global RNG
@@ -382,12 +391,14 @@ def simulate_policy(cfg: CollectConfig, seed: int, proposer: Any) -> SimResult:
 
 
 def policy_branch_kinds(cfg: CollectConfig) -> list[str]:
-    """The branch kinds of a base-policy trunk: ``cfg.branch_kinds``, else half (rounded up) the
-    base's own samples and the rest the world's mix."""
+    """The branch kinds of a proposed trunk: ``cfg.branch_kinds``, else for a base policy half
+    (rounded up) the base's own samples and the rest the world's mix; for a planner the mix."""
     from swmctl.envs.ogbench_cube.branches import branch_plan
 
     if cfg.branch_kinds:
         return list(cfg.branch_kinds)
+    if cfg.policy == "planner":
+        return branch_plan(cfg.branches)
     n_policy = (cfg.branches + 1) // 2
     return ["policy"] * n_policy + branch_plan(cfg.branches - n_policy)
 
