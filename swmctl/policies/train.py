@@ -322,7 +322,8 @@ def load_init_policy(path: str, world: str, task: str, aux_state_keys: Sequence[
 
 def _fit_to_data(plan: _RunPlan, train: PolicyData, val: PolicyData) -> tuple[PolicyConfig, PolicyNormalization]:
     """Check the loaded data against the config; a fresh run takes its state size and its
-    normalisation from the training episodes, a resumed one keeps its own."""
+    normalisation from the training episodes, a resumed one keeps its own, and one started from
+    a checkpoint (``init_from``) keeps the checkpoint's."""
     pcfg = plan.config
     for d in (train, val):
         if d.actions.shape[1] != pcfg.action_dim:
