@@ -132,6 +132,31 @@ ogbench_lane() {
       og_br_mix2 --out og_saqa_pol --test-seeds 25-29,125-129 --no-progress
   swmctl train --saqa og_saqa_pol --out og_swm_ft --config "$CFG/swm_ogbench_finetune.yaml" --init-from og_swm
   swmctl train --eval-only --model og_swm_ft --saqa og_saqa_pol --json > og_swm_ft_eval.json
+  # third stage: reach data, part of it driven by the second stage's own MPPI agent (DAgger-style),
+  # with stacking anchors (docs/world-model.md "OGBench reach: the planner's own states")
+  K="oracle,oracle_noise*2,oracle_rotated,random*2,other_reach*2"
+  i=0
+  for c in red blue green yellow; do
+    lo=$((200 + 20*i)); hi=$((lo + 19)); i=$((i+1))
+    swmctl collect --env ogbench --policy noisy --task reach_$c --seeds $lo-$hi --branches 8 --branch-every 10 \
+        --branch-kinds "$K" --out og_br_reach_$c
+  done
+  swmctl collect --env ogbench --policy planner --policy-run og_swm_ft --task reach_red --seeds 300-319 --branches 8 \
+      --branch-every 20 --branch-kinds "$K" --out og_br_planner_red
+  i=0
+  for c in blue green yellow; do
+    lo=$((320 + 10*i)); hi=$((lo + 9)); i=$((i+1))
+    swmctl collect --env ogbench --policy planner --policy-run og_swm_ft --task reach_$c --seeds $lo-$hi --branches 8 \
+        --branch-every 20 --branch-kinds "$K" --out og_br_planner_$c
+  done
+  swmctl collect --env ogbench --policy diffusion --policy-run og_policy_stack_blue_yellow --task stack_blue_yellow \
+      --seeds 0-14 --branches 8 --branch-every 10 --out og_br_pol3
+  [ -f og_saqa_reach/meta.json ] || swmctl make-saqa og_br_reach_red og_br_reach_blue og_br_reach_green og_br_reach_yellow \
+      og_br_planner_red og_br_planner_blue og_br_planner_green og_br_planner_yellow og_br_expert2 og_br_mix2 og_br_pol3 \
+      --out og_saqa_reach --no-progress \
+      --test-seeds 12-14,125-129,216-219,236-239,256-259,276-279,316-319,328-329,338-339,348-349
+  swmctl train --saqa og_saqa_reach --out og_swm_ft2 --config "$CFG/swm_ogbench_finetune2.yaml" --init-from og_swm_ft
+  swmctl train --eval-only --model og_swm_ft2 --saqa og_saqa_reach --json > og_swm_ft2_eval.json
 }
 
 langtable_lane > "$W/langtable.log" 2>&1 &
@@ -151,9 +176,9 @@ for t in reach_purple_cube separate_green_moon; do
   swmctl eval --task $t --ood --model lt_swm_ft6 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
       --no-report --no-progress --out eval_lt_ood_$t
 done
-swmctl eval --task reach_red --model og_swm_ft --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+swmctl eval --task reach_red --model og_swm_ft2 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_og_reach_red
-swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --model og_swm_ft --planner select \
+swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --model og_swm_ft2 --planner select \
     --proposals 16 --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy_swm
 swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy
@@ -168,9 +193,9 @@ $SHIP lt_swm_ft6/best swm_langtable --eval-only lt_swm_ft6_eval.json --eval-only
     --eval eval_lt_ood_reach_purple_cube --eval eval_lt_ood_separate_green_moon --eval eval_lt_policy_swm \
     --note "data: scripts/build_default_models.sh (LangTable lane), seeds 0-99, plus branches of five base policies' samples (seeds 0-59 / 0-39, then with push_away seeds 0-39 / 40-59), then branches of four bases' samples (seeds 0-19) with the expert push branches and play; held out: seeds 25-29,35-39,50-59,90-99 (the last stage: 15-19,35-39,50-59)" \
     --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread, then scripts/defaults/swm_langtable_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_langtable_finetune2.yaml, 3,000 steps, then scripts/defaults/swm_langtable_finetune3.yaml (graded ranking loss), 3,000 steps, then scripts/defaults/swm_langtable_finetune4.yaml (graded loss at weight 2), 3,000 steps, then scripts/defaults/swm_langtable_finetune6.yaml (graded loss at weight 4, on branches of four bases), 3,000 steps"
-$SHIP og_swm_ft/best swm_ogbench --eval-only og_swm_ft_eval.json --eval eval_og_reach_red --eval eval_og_policy_swm \
-    --note "data: 100 expert stack_blue_yellow + 100 mix episodes with branches, seeds 0-99 (held out 90-99); then branches of the stack_blue_yellow / stack_blue_green bases' samples (seeds 0-29 / 0-19,25-29) and 30 + 30 expert / mix episodes with branches (seeds 100-129); held out: 25-29, 125-129" \
-    --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread, then scripts/defaults/swm_ogbench_finetune.yaml (--init-from), 30 minutes"
+$SHIP og_swm_ft2/best swm_ogbench --eval-only og_swm_ft2_eval.json --eval eval_og_reach_red --eval eval_og_policy_swm \
+    --note "data: 100 expert stack_blue_yellow + 100 mix episodes with branches, seeds 0-99 (held out 90-99); then branches of the stack_blue_yellow / stack_blue_green bases' samples (seeds 0-29 / 0-19,25-29) and 30 + 30 expert / mix episodes with branches (seeds 100-129); held out: 25-29, 125-129; then 80 noisy reach episodes of the four cubes (seeds 200-279) and 50 reach episodes driven by the second stage's MPPI agent (seeds 300-349), both with reach-heavy branches, 15 base-policy episodes (seeds 0-14) and the expert / mix anchors; held out: 12-14, 125-129 and the last seeds of each reach block" \
+    --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread, then scripts/defaults/swm_ogbench_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_ogbench_finetune2.yaml (--init-from), 30 minutes (2,000 steps beside three other jobs)"
 $SHIP lt_policy_push_red_moon_to_blue_cube/best policy_push_red_moon_to_blue_cube --eval eval_lt_policy \
     --note "data: 1,800 expert demonstrations (seeds 0-1799); training: scripts/defaults/policy_langtable.yaml, 45 minutes"
 $SHIP og_policy_stack_blue_yellow/best policy_stack_blue_yellow --eval eval_og_policy \
