@@ -386,6 +386,12 @@ def test_init_from_starts_at_the_checkpoint_with_its_normalisation_and_a_fresh_s
     with pytest.raises(SwmctlError, match="no such policy folder"):
         run_train_policy(store, TASK, tmp_path / "o3", init_from=tmp_path / "missing")
     assert not (tmp_path / "o3").exists()
+    # the same from the YAML: nothing is written either
+    yaml = tmp_path / "init.yaml"
+    yaml.write_text(f"init_from: {tmp_path / 'missing'}\n")
+    with pytest.raises(SwmctlError, match="no such policy folder"):
+        run_train_policy(store, TASK, tmp_path / "o4", config=yaml)
+    assert not (tmp_path / "o4").exists()
 
 # --- the frozen world-model encoder -------------------------------------------------------------
 @pytest.fixture(scope="module")

@@ -157,10 +157,7 @@ def build_agent(cfg: EvalConfig) -> Any:
     if cfg.model is not None:
         from swmctl.model.swm import SemanticWorldModel
 
-        model = SemanticWorldModel.load(cfg.model)
-        model.network.eval()
-        for p in model.network.parameters():
-            p.requires_grad_(False)  # planning differentiates w.r.t. actions only
+        model = SemanticWorldModel.load(cfg.model).freeze()
     if cfg.planner == IDQL:  # acts alone, no world model
         assert cfg.policy is not None
         proposer = idql_proposer(cfg.policy, cfg.world, cfg.execute, cfg.planner_settings)

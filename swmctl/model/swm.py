@@ -161,6 +161,13 @@ class SemanticWorldModel:
         return cls(network, tok, ActionStats.load(path), meta["world"], tuple(meta["source_image_size"]),
                    base_model=meta.get("base_model"))
 
+    def freeze(self) -> "SemanticWorldModel":
+        """This model in eval mode with its weights frozen, for planning: the planners
+        differentiate with respect to the actions only. Returns the model itself."""
+        self.network.eval()
+        self.network.requires_grad_(False)
+        return self
+
     # -- inputs ---------------------------------------------------------------------------------
     @property
     def config(self) -> Any:

@@ -82,9 +82,7 @@ def bench_speed(model: Any, world: str, task: str, repeats: int = 5, horizon: in
 
     if repeats < 1:
         raise SwmctlError("--repeats must be >= 1")
-    model.network.eval()
-    for p in model.network.parameters():
-        p.requires_grad_(False)
+    model.freeze()
     frame = frame_of(world, task)
     goal = load_task_spec(world, task).subgoals[0]
     value = ValueFunction(model, frame, goal, horizon, subchunk)

@@ -93,10 +93,7 @@ def run_plan(req: PlanRequest) -> dict[str, Any]:
     if model is None:
         model = shipped_default("world model", default_world_model(world_of_task(req.task)))
     ckpt = resolve_checkpoint(model)
-    m = SemanticWorldModel.load(ckpt)
-    m.network.eval()
-    for p in m.network.parameters():
-        p.requires_grad_(False)
+    m = SemanticWorldModel.load(ckpt).freeze()
     spec = load_task_spec(m.world, req.task)
     if not 1 <= req.subgoal <= len(spec.subgoals):
         raise SwmctlError(f"--subgoal must be in 1..{len(spec.subgoals)} for {req.task}")

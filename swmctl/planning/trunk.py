@@ -26,8 +26,6 @@ DEFAULT_PLANNER = "mppi"
 class PlannerProposer:
     """Plans ``horizon``-action chunks for ``task`` with the world model at ``model_path``."""
 
-    frames_needed = 1  # the planner reads the frame it acts on
-
     def __init__(self, model_path: str | Path, world: str, task: str, horizon: int = 16, execute: int = 4,
                  planner: str = DEFAULT_PLANNER) -> None:
         from swmctl.model.checkpoint import resolve_checkpoint
@@ -35,27 +33,21 @@ class PlannerProposer:
         from swmctl.planning.agent import PlanningAgent
         from swmctl.planning.base import get_planner
 
-        model = SemanticWorldModel.load(resolve_checkpoint(Path(model_path)))
+        model = SemanticWorldModel.load(resolve_checkpoint(Path(model_path))).freeze()
         if model.world != world:
             raise SwmctlError(f"{model_path} is a {model.world} world model, the collection is in {world}")
-        model.network.eval()
-        for p in model.network.parameters():
-            p.requires_grad_(False)  # planning differentiates w.r.t. actions only
         self.world, self.task = world, task
         self.agent = PlanningAgent(model, None, get_planner(planner), horizon=horizon, execute=execute)
-        self.frame: np.ndarray | None = None
-        self._spec_pending = True
+        self.frame: np.ndarray | None = None  # the latest frame; None until an episode's reset frame
 
     def reset(self) -> None:
         self.frame = None
-        self._spec_pending = True
 
     def observe(self, frame: np.ndarray, info: dict[str, Any]) -> None:
-        if self._spec_pending:  # the spec of a task may depend on the episode's reset (LangTable separate)
+        if self.frame is None:  # the reset frame: the spec of a task may depend on the reset (LangTable separate)
             from swmctl.planning.spec import load_task_spec
 
             self.agent.reset(load_task_spec(self.world, self.task, info))
-            self._spec_pending = False
         self.frame = frame
 
     def propose(self, n: int, generator: torch.Generator) -> np.ndarray:

@@ -65,10 +65,8 @@ def run_train_policy(data: Sequence[str | os.PathLike] | str | os.PathLike | Non
     from swmctl.policies.config import PolicyTrainConfig
     from swmctl.policies.train import train_policy
 
-    if init_from is not None:
-        from swmctl.policies.proposer import resolve_policy_checkpoint
-
-        resolve_policy_checkpoint(init_from)  # a wrong path fails before the data is read
+    # a wrong init_from (flag or YAML) fails in train_policy before any episode is loaded, and the
+    # run folder's lock removes the folder it created
     with locked_train_run("policy", "policy run", PolicyTrainConfig, data, task, out, config, max_minutes,
                           max_steps, seed, overrides={"init_from": None if init_from is None else str(init_from)}) \
             as (dirs, cfg):

@@ -234,8 +234,7 @@ class PolicyTrainConfig:
             if self.model or self.swm_encoder is not None:
                 raise SwmctlError("init_from takes the network from its checkpoint: leave out model options "
                                   "and swm_encoder")
-            return
-        if (model.encoder == "swm_features") != (self.swm_encoder is not None):
+        elif (model.encoder == "swm_features") != (self.swm_encoder is not None):
             raise SwmctlError("model.encoder swm_features and swm_encoder (a world-model run) go together: "
                               "give both or neither")
 

@@ -111,14 +111,14 @@ class OGBenchCubeWorld:
     def check_config(self, cfg: CollectConfig) -> CollectConfig:
         if cfg.policy not in POLICIES:
             raise SwmctlError(f"unknown policy {cfg.policy!r} for env ogbench: choose one of {', '.join(POLICIES)}")
-        diffusion = cfg.policy in PROPOSED
+        proposed = cfg.policy in PROPOSED
         if cfg.policy == "diffusion" and not cfg.policy_run:
             raise SwmctlError("--policy diffusion needs --policy-run RUN_DIR (a base policy made by "
                               "'swmctl train --kind policy')")
         if cfg.policy == "planner" and not cfg.policy_run:
             raise SwmctlError("--policy planner needs --policy-run RUN_DIR (a world model made by 'swmctl train', "
                               "whose MPPI agent drives the trunk)")
-        if not diffusion and cfg.policy_run:
+        if not proposed and cfg.policy_run:
             raise SwmctlError(f"--policy-run only applies to --policy diffusion and planner, not {cfg.policy}")
         cfg.check_branches()
         from swmctl.envs.ogbench_cube.branches import KINDS as BRANCH_KINDS
@@ -136,14 +136,14 @@ class OGBenchCubeWorld:
             rand = DEFAULT_RANDOM_PROB if rand is None else float(rand)
             if not (np.isfinite(noise) and noise >= 0) or not 0 <= rand <= 1:
                 raise SwmctlError(f"need noise_scale >= 0 and 0 <= random_prob <= 1, got {noise}, {rand}")
-        elif diffusion:
+        elif proposed:
             if rand is not None:
                 raise SwmctlError(f"--random-prob applies to policies noisy and mix, not {cfg.policy!r}")
             noise = DEFAULT_POLICY_NOISE if noise is None else float(noise)
             if not (np.isfinite(noise) and noise >= 0):
                 raise SwmctlError(f"--noise-scale must be a finite number >= 0, got {cfg.noise_scale}")
         elif noise is not None or rand is not None:
-            raise SwmctlError(f"--noise-scale applies to policies noisy, mix and diffusion, --random-prob to noisy "
+            raise SwmctlError(f"--noise-scale applies to policies noisy, mix, diffusion and planner, --random-prob to noisy "
                               f"and mix; not to {cfg.policy!r}")
         steps = MAX_STEPS if cfg.max_steps is None else int(cfg.max_steps)
         if steps < 1:
