@@ -328,6 +328,10 @@ class FlippingWorldModel:
         self.network = torch.nn.Linear(1, 1)
         self.flip_after, self.frames = flip_after, 0
 
+    def freeze(self):  # SemanticWorldModel's: eval mode, weights frozen
+        self.network.eval().requires_grad_(False)
+        return self
+
     def encode_image(self, image):
         self.frames += 1
         return torch.zeros(1, 4)
