@@ -370,6 +370,10 @@ def ranking_summary(values: list[np.ndarray], gains: list[np.ndarray],
         out["corr_value_oracle_value"] = corr_over(values, oracle, [k for k in range(n) if o_var[k] and v_var[k]])
         out["corr_oracle_value_true_gain"] = corr_over(oracle, gains, [k for k in range(n) if o_var[k] and g_var[k]])
         out["true_gain_of_oracle_pick_m"] = mean([float(g[o >= o.max() - 1e-9].mean()) for o, g in zip(oracle, gains)])
+        # the ceiling of value_pick_beats_average: how often a perfect world model's pick beats the
+        # average candidate, ties broken uniformly (a flat V* picks a random candidate)
+        out["oracle_pick_beats_average"] = mean([float((g[o >= o.max() - 1e-9] > g.mean() + 1e-9).mean())
+                                                 for o, g in zip(oracle, gains)])
         # where the spec cannot tell the candidates apart (no candidate makes an answer come true),
         # V's order is the model's graded guess below the thresholds: is that guess the gain's order?
         for name, want in (("varies", True), ("flat", False)):
@@ -596,17 +600,22 @@ def main() -> None:
         per_task = [rank_task(model, args.world, t, seeds, args) for t in tasks]
     except SwmctlError as e:
         raise SystemExit(f"error: {e}") from None
+
     def task_mean(key: str) -> float | None:
         xs = [r[key] for r in per_task if r.get(key) is not None]
         return float(np.mean(xs)) if xs else None
 
     n = sum(r["replans"] for r in per_task)
+
+    def replan_mean(key: str) -> float | None:  # pooled over all replans, not per task
+        return sum(r[key] * r["replans"] for r in per_task if r["replans"]) / n if n else None
+
     report = {"model": str(args.model), "seeds": args.seeds, "objective": args.objective or "per subgoal spec", "tasks": per_task,
               "mean_corr_value_true_gain": task_mean("corr_value_true_gain"),
               "mean_corr_value_oracle_value": task_mean("corr_value_oracle_value"),
               "mean_corr_oracle_value_true_gain": task_mean("corr_oracle_value_true_gain"),
-              "value_pick_beats_average": sum(r["value_pick_beats_average"] * r["replans"] for r in per_task
-                                              if r["replans"]) / n if n else None}
+              "value_pick_beats_average": replan_mean("value_pick_beats_average"),
+              "oracle_pick_beats_average": replan_mean("oracle_pick_beats_average")}
     text = json.dumps(report, indent=2)
     print(text)
     if args.out:

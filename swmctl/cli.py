@@ -39,8 +39,8 @@ def collect(
                                          "world-model data) | expert (scripted oracle of --task) | random (uniform "
                                          "actions) | noisy (oracle with noise) | mix (OGBench: noisy expert on "
                                          "even seeds, play on odd, the paper's suboptimal data) | diffusion "
-                                         "(--policy-run) | planner (OGBench: a world model's MPPI agent, "
-                                         "--policy-run)."),
+                                         "(--policy-run) | planner (a world model's planning agent, --policy-run, "
+                                         "over --planner-base)."),
     task: Optional[str] = typer.Option(None, help="Task name: LangTable push_red_moon_to_blue_cube, reach_blue_cube, "
                                        "separate_green_star; OGBench reach_red, stack_blue_yellow. Required for "
                                        "expert and noisy."),
@@ -70,9 +70,13 @@ def collect(
                                                "--policy-run)."),
     policy_run: Optional[Path] = typer.Option(None, help="--policy diffusion: the base-policy run folder "
                                               "('swmctl train --kind policy'); its samples also become branches. "
-                                              "--policy planner: the world-model run whose MPPI agent drives "
-                                              "the trunk, so that the states where it plans become branch "
-                                              "points."),
+                                              "--policy planner: the world-model run whose planning agent "
+                                              "drives the trunk, so that the states where it plans become "
+                                              "branch points."),
+    planner_base: Optional[Path] = typer.Option(None, help="--policy planner: a base-policy run the agent plans "
+                                                "from, as 'swmctl eval --policy' does (LangTable: gradient ascent "
+                                                "from the best of 8 samples; OGBench: the best of 16); its samples "
+                                                "also become branches. Without it: MPPI alone."),
     random_floor: bool = typer.Option(False, "--random-floor", help="OGBench: render each episode on a floor "
                                       "of its own random colour (a function of the seed), never near the --ood "
                                       "floor's hue, so a world model learns that the floor does not matter."),
@@ -83,7 +87,7 @@ def collect(
     Resumable: finished episodes are kept, and re-running the same command skips them.
     Policies: expert | noisy | random | play | mix (OGBench) | diffusion (a trained base policy
     with --noise-scale action noise, replanning every 4 actions as the planners do) | planner
-    (OGBench: the MPPI agent of a trained world model, the same way).
+    (the planning agent of a trained world model, the same way: MPPI, or over --planner-base).
     """
     from swmctl.data.collect import collect as run_collect
     from swmctl.data.collect_checks import DEFAULT_POLICY, check_collect_request, default_collect_out
@@ -104,6 +108,7 @@ def collect(
                         branch_every=branch_every, branch_horizon=branch_horizon,
                         branch_kinds=parse_branch_kinds(branch_kinds),
                         policy_run=None if policy_run is None else str(policy_run),
+                        planner_base=None if planner_base is None else str(planner_base),
                         extra={"floor": "random"} if random_floor else {})
     check_collect_request(cfg, out)  # fail on bad input before the progress bar starts
     if not out_given:

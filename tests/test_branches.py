@@ -2,6 +2,7 @@
 branches (labels from the stored states, grouping), ranking metrics and the ranking loss."""
 
 import json
+from pathlib import Path
 import signal
 import subprocess
 import sys
@@ -381,29 +382,111 @@ def test_bad_branch_options_are_one_line_errors(tmp_path, extra, msg):
     assert len(lines) == 1 and msg in lines[0] and "Traceback" not in r.stderr
 
 
-def test_base_policy_rollouts_with_policy_branches(tmp_path):
-    """--policy diffusion: a trained base policy drives the trunk; half the branches are its samples."""
+@pytest.fixture(scope="module")
+def tiny_base(tmp_path_factory):
+    """A base policy of PUSH trained 4 steps on 4 short demonstrations (it proposes; nothing more)."""
     from swmctl.policies.train import train_policy
 
+    root = tmp_path_factory.mktemp("tiny_base")
     tiny = {"image_size": [45, 80], "stem_patch": 2, "encoder_channels": [8, 16], "num_keypoints": 4,
             "obs_feature_dim": 16, "down_dims": [16, 32], "n_groups": 4, "step_embed_dim": 16, "kernel_size": 3}
     run = {"batch_size": 8, "noise_samples": 2, "lr": 3e-3, "warmup_steps": 2, "eval_every": 6, "val_episodes": 1,
            "model": tiny}
+    collect(_cfg(max_steps=30), [3, 4, 7, 11], root / "demos")  # short successful pushes
+    train_policy([root / "demos"], PUSH, root / "pol", run, max_steps=4, progress=False)
+    return root / "pol"
 
-    collect(_cfg(max_steps=30), [3, 4, 7, 11], tmp_path / "demos")  # short successful pushes
-    train_policy([tmp_path / "demos"], PUSH, tmp_path / "pol", run, max_steps=4, progress=False)
+
+def test_base_policy_rollouts_with_policy_branches(tiny_base, tmp_path):
+    """--policy diffusion: a trained base policy drives the trunk; half the branches are its samples."""
     cfg = CollectConfig(env="langtable", policy="diffusion", task=PUSH, max_steps=8, branches=4, branch_horizon=16,
-                        policy_run=str(tmp_path / "pol"))
+                        policy_run=str(tiny_base))
     rep = collect(cfg, [7, 8], tmp_path / "roll")
     again = collect(cfg, [7], tmp_path / "roll2")
-    assert rep.collected == 2 and rep.branches == 2 * 2 * 4 and again.collected == 1
+    plain = collect(CollectConfig(env="langtable", policy="diffusion", task=PUSH, max_steps=8, policy_run=str(tiny_base)),
+                    [7], tmp_path / "plain")
+    assert rep.collected == 2 and rep.branches == 2 * 2 * 4 and again.collected == 1 and plain.collected == 1
     a, b = TrajectoryStore(tmp_path / "roll"), TrajectoryStore(tmp_path / "roll2")
     ea, eb = a.load(7), b.load(7)
     assert ea.attrs["policy"] == "diffusion" and ea.num_steps == 8
     assert np.array_equal(ea.actions, eb.actions) and np.array_equal(ea.branches.actions, eb.branches.actions)
+    # the base's branch samples draw from their own stream: the trunk is the same without branches
+    assert np.array_equal(ea.actions, TrajectoryStore(tmp_path / "plain").load(7).actions)
     kinds = [ea.branches.kinds[k] for k in ea.branches.kind]
     assert kinds.count("policy") == len(kinds) // 2
     assert np.all(np.abs(ea.branches.actions) <= 0.03 + 1e-7) and np.all(np.abs(ea.actions) <= 0.03 + 1e-7)
+
+
+@pytest.fixture(scope="module")
+def tiny_push_model(tmp_path_factory):
+    """An untrained LangTable world model that knows PUSH's spec questions."""
+    from swmctl.model.actions import ActionStats
+    from swmctl.model.swm import SemanticWorldModel
+    from swmctl.planning.spec import load_task_spec, spec_questions
+
+    torch.manual_seed(0)
+    qs = list(spec_questions(load_task_spec("langtable", PUSH)))
+    m = SemanticWorldModel.build(qs, ActionStats.from_bounds(-0.03, 0.03, dim=2), "langtable", (180, 320),
+                                 image_size=(45, 80), max_actions=16, d_model=16, conv_channels=16, head_hidden=16)
+    path = tmp_path_factory.mktemp("lt_swm") / "tiny"
+    m.save(path, {"note": "untrained, for tests"})
+    return path
+
+
+def test_a_planner_over_a_base_policy_drives_the_trunk(tiny_push_model, tiny_base, tmp_path):
+    """--policy planner --planner-base: the eval's agent (gradient ascent from the best of 8 of the
+    base's samples) drives the trunk, deterministic by seed and unchanged by branches, whose
+    'policy' kinds are the base's samples."""
+    from swmctl.data.collect import load_trunk_proposer, prepare_config
+    from swmctl.planning.trunk import PlannerProposer
+
+    def trunk(seed: int, **kw):  # noqa: ANN003, ANN202
+        cfg = prepare_config(CollectConfig(env="langtable", policy="planner", task=PUSH, max_steps=8, noise_scale=0.0,
+                                           policy_run=str(tiny_push_model), planner_base=str(tiny_base), **kw))
+        return WORLD.collect_episode(cfg, seed, proposer=load_trunk_proposer(cfg))[0]
+
+    plain, again = trunk(7), trunk(7)
+    branched = trunk(7, branches=4, branch_every=4, branch_horizon=16)
+    assert plain.attrs["policy"] == "planner" and plain.num_steps == 8
+    assert np.array_equal(plain.actions, again.actions) and np.array_equal(plain.actions, branched.actions)
+    assert not np.array_equal(plain.actions, trunk(8).actions)
+    kinds = [branched.branches.kinds[k] for k in branched.branches.kind]
+    assert kinds.count("policy") == len(kinds) // 2 == 4  # 2 points x 2 base samples
+    assert np.all(np.abs(branched.branches.actions) <= 0.03 + 1e-7) and np.all(np.abs(plain.actions) <= 0.03 + 1e-7)
+    agent = PlannerProposer(tiny_push_model, "langtable", PUSH, base_run=tiny_base)
+    assert (agent.planner, agent.agent.proposals, agent.agent.objective) == ("gradient", 8, "prob")  # the eval's
+    alone = PlannerProposer(tiny_push_model, "langtable", PUSH)
+    assert alone.planner == "mppi" and alone.base is None
+    # through the collector: both runs resolve to real paths in the manifest; without a base, no base key
+    collect(prepare_config(CollectConfig(env="langtable", policy="planner", task=PUSH, max_steps=4,
+                                         policy_run=str(tiny_push_model), planner_base=str(tiny_base))), [5], tmp_path / "c")
+    manifest = json.loads((tmp_path / "c" / "manifest.json").read_text())
+    assert Path(manifest["config"]["planner_base"]).is_absolute() and manifest["config"]["policy"] == "planner"
+    assert "planner_base" not in CollectConfig(env="langtable", policy="expert", task=PUSH).to_dict()
+
+
+def test_planner_trunk_inputs_are_one_line_errors(tiny_push_model, tiny_base, tmp_path):
+    from swmctl.data.collect import prepare_config
+    from swmctl.errors import SwmctlError
+
+    model, base = str(tiny_push_model), str(tiny_base)
+    cases = [
+        (dict(policy="planner"), "--policy planner needs --policy-run"),
+        (dict(policy="planner", policy_run=model, branches=2, branch_kinds=("policy", "random")),
+         "branch kind 'policy' needs"),  # no base: nothing samples
+        (dict(policy="planner", policy_run=str(tmp_path / "missing")), "no such model folder"),
+        (dict(policy="planner", policy_run=model, planner_base=str(tmp_path / "missing")), "no such policy folder"),
+        (dict(policy="planner", policy_run=base), "is not a swmctl world-model checkpoint"),  # swapped runs
+        (dict(policy="planner", policy_run=model, planner_base=model), "policy"),
+        (dict(policy="planner", policy_run=model, task=None), "needs --task"),
+        (dict(policy="diffusion", policy_run=base, planner_base=base), "--planner-base only applies to --policy planner"),
+        (dict(policy="expert", planner_base=base), "--planner-base only applies to --policy planner"),
+    ]
+    for kw, msg in cases:
+        kw.setdefault("task", PUSH)
+        with pytest.raises(SwmctlError, match=msg) as e:
+            prepare_config(CollectConfig(env="langtable", max_steps=4, **kw))
+        assert "\n" not in str(e.value)
 
 
 def test_make_saqa_branch_options_on_the_command_line(branch_saqa, tmp_path):

@@ -139,6 +139,9 @@ def test_oracle_value_and_within_replan_auc_on_known_numbers() -> None:
     assert out["corr_oracle_value_true_gain"] == pytest.approx(np.corrcoef([2, 2, 0], [0.03, 0.02, 0.01])[0, 1])
     # V*'s pick: the tied best of replan 1 share (0.03 + 0.02) / 2; replan 2 all tie: the mean 0.01
     assert out["true_gain_of_oracle_pick_m"] == pytest.approx((0.025 + 0.01) / 2)
+    # how often the perfect model's pick beats the average, ties broken uniformly: replan 1, of the
+    # tied best (0.03, 0.02) only 0.03 is above the average 0.02: 1/2; replan 2 (flat), 1 of 3 is
+    assert out["oracle_pick_beats_average"] == pytest.approx((0.5 + 1 / 3) / 2)
     assert out["corr_value_true_gain_where_oracle_varies"] == pytest.approx(-1.0)  # V is backwards in replan 1
     assert out["corr_value_true_gain_where_oracle_flat"] == pytest.approx(1.0)
     assert "corr_value_oracle_value" not in VR.ranking_summary(values, gains)

@@ -81,7 +81,7 @@ def load_trunk_proposer(cfg: CollectConfig) -> Any:
 
         assert cfg.task is not None  # the world's check_config
         # the eval's plan length (16), whatever the branches' length
-        return PlannerProposer(cfg.policy_run, cfg.env, cfg.task)  # type: ignore[arg-type]
+        return PlannerProposer(cfg.policy_run, cfg.env, cfg.task, base_run=cfg.planner_base)  # type: ignore[arg-type]
     from swmctl.policies.proposer import load_proposer
 
     return load_proposer(cfg.policy_run, cfg.env, cfg.branch_horizon)  # type: ignore[arg-type]
@@ -91,12 +91,13 @@ def _proposer(cfg: CollectConfig) -> Any:
     """The trunk's proposer of ``--policy diffusion | planner`` (loaded once per worker)."""
     if not cfg.policy_run:
         return None
-    p = _PROPOSERS.get(cfg.policy_run)
+    key = f"{cfg.policy_run}|{cfg.planner_base}"
+    p = _PROPOSERS.get(key)
     if p is None:
         import torch
 
         torch.set_num_threads(1)  # collect workers run side by side
-        p = _PROPOSERS[cfg.policy_run] = load_trunk_proposer(cfg)
+        p = _PROPOSERS[key] = load_trunk_proposer(cfg)
     return p
 
 
@@ -199,12 +200,14 @@ def pack_pending(out: Path, manifest: dict[str, Any], pending: list[Path], env_m
 def prepare_config(cfg: CollectConfig) -> CollectConfig:
     """The world's checks and defaults, and a trunk's run (base policy or world model) resolved
     to its real path (a missing run is a one-line error before any work, not a crash in a worker)."""
+    cfg.check_planner_base()
     cfg = get_world(cfg.env).check_config(cfg)
     if cfg.policy_run:
         # loaded once here so that a folder that is not a base policy (or world model) of this
         # world fails in one line now; the workers load their own copies
         load_trunk_proposer(cfg)
-        cfg = replace(cfg, policy_run=os.path.realpath(cfg.policy_run))
+        cfg = replace(cfg, policy_run=os.path.realpath(cfg.policy_run),
+                      planner_base=None if cfg.planner_base is None else os.path.realpath(cfg.planner_base))
     return cfg
 
 

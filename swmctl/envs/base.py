@@ -34,16 +34,21 @@ class CollectConfig:
     # The kinds of the ``branches`` chunks of every point, in order (names of the world's
     # ``branches.KINDS``); empty = the world's default mix.
     branch_kinds: tuple[str, ...] = ()
-    policy_run: str | None = None  # --policy diffusion: the base-policy run folder
+    policy_run: str | None = None  # --policy diffusion: the base-policy run folder; planner: the world model's
     extra: dict[str, Any] = field(default_factory=dict)  # world-specific options
+    # --policy planner: a base-policy run whose samples the agent plans from (the eval's planner
+    # over a base policy) and that become the 'policy' branches; None = the MPPI agent alone
+    planner_base: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        # left out when empty, so the manifests of collections made before the field still match
+        # left out when empty, so the manifests of collections made before the fields still match
         if self.branch_kinds:
             d["branch_kinds"] = list(self.branch_kinds)
         else:
             del d["branch_kinds"]
+        if self.planner_base is None:
+            del d["planner_base"]
         return d
 
     @classmethod
@@ -80,7 +85,20 @@ class CollectConfig:
         if unknown:
             raise SwmctlError(f"unknown branch kind {unknown[0]!r} for {self.env}: choose from {', '.join(known)}")
         if "policy" in self.branch_kinds and not has_policy:
-            raise SwmctlError("branch kind 'policy' needs --policy diffusion --policy-run RUN")
+            raise SwmctlError("branch kind 'policy' needs --policy diffusion --policy-run RUN "
+                              "(or --policy planner --planner-base RUN)")
+
+    @property
+    def has_policy_samples(self) -> bool:
+        """Whether a base policy proposes at the branch points (branch kind 'policy' can be rolled)."""
+        return self.policy == "diffusion" or (self.policy == "planner" and self.planner_base is not None)
+
+    def check_planner_base(self) -> None:
+        """``planner_base`` goes with ``--policy planner`` only (shared by every world)."""
+        from swmctl.errors import SwmctlError
+
+        if self.planner_base is not None and self.policy != "planner":
+            raise SwmctlError(f"--planner-base only applies to --policy planner, not {self.policy}")
 
 
 def parse_branch_kinds(text: str | None) -> tuple[str, ...]:
@@ -140,3 +158,11 @@ class World(Protocol):
     def graded_points(self, states: dict[str, np.ndarray], attrs: dict[str, Any]) -> np.ndarray:
         """Every object, then the robot, in the space where the graded ranking loss measures
         distances: (T+1, n_objects + 1, D). Its unit is that of ``graded_rank_margin``."""
+
+
+def policy_sampler(cfg: CollectConfig, proposer: Any) -> Any | None:
+    """What draws a proposed trunk's 'policy' branches (``propose(n, generator)``): the base policy
+    that drives a ``diffusion`` trunk, or the base a ``planner`` trunk plans from (None without one)."""
+    if cfg.policy == "planner":
+        return getattr(proposer, "base", None)
+    return proposer

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from swmctl.data.episode import Episode
-from swmctl.envs.base import CollectConfig, EpisodeTimings
+from swmctl.envs.base import CollectConfig, EpisodeTimings, policy_sampler
 from swmctl.envs.langtable import scene as S
 from swmctl.envs.langtable.blocks import BLOCK_HEIGHT, display_name
 from swmctl.envs.langtable.env import EPISODE_STEPS, LangTableEnv
@@ -22,8 +22,11 @@ from swmctl.data.saqa.families_langtable import TOUCH_DIST
 
 DEFAULT_NOISE_SCALE = 0.01
 DEFAULT_RANDOM_PROB = 0.1
-DEFAULT_POLICY_NOISE = 0.003  # --policy diffusion: Gaussian noise on the executed actions
-POLICY_EXECUTE = 4  # --policy diffusion: actions executed per proposed chunk (the planner's loop)
+DEFAULT_POLICY_NOISE = 0.003  # --policy diffusion | planner: Gaussian noise on the executed actions
+POLICY_EXECUTE = 4  # --policy diffusion | planner: actions executed per proposed chunk (the planner's loop)
+# trunks driven by a proposer that reads the rendered frames (cfg.policy_run names what proposes):
+# a base policy, or a world model's planning agent (swmctl.planning.trunk)
+PROPOSED = ("diffusion", "planner")
 # Expert pushes succeed at a centre distance of 0.075 m, but the task spec's main question asks
 # "touching" (< 0.05 m): after success an expert push episode goes on (the oracle aims at 0.05 m)
 # until the blocks touch, for at most this many steps, so "touching: yes after a push" is in the data.
@@ -44,7 +47,7 @@ def make_policy(cfg: CollectConfig) -> Policy:
 
 class LangTableWorld:
     name = "langtable"
-    policies = ("expert", "noisy", "random", "play", "diffusion")
+    policies = ("expert", "noisy", "random", "play", "diffusion", "planner")
 
     def __init__(self) -> None:
         self._envs: dict[tuple, LangTableEnv] = {}
@@ -52,22 +55,25 @@ class LangTableWorld:
     def check_config(self, cfg: CollectConfig) -> CollectConfig:
         if cfg.policy not in self.policies:
             raise SwmctlError(f"unknown policy {cfg.policy!r} for langtable: choose one of {', '.join(self.policies)}")
-        if cfg.policy in ("expert", "noisy", "diffusion") and not cfg.task:
+        if cfg.policy in ("expert", "noisy", *PROPOSED) and not cfg.task:
             raise SwmctlError(f"--policy {cfg.policy} needs --task (e.g. push_red_moon_to_blue_cube)")
         cfg.check_branches()
-        cfg.check_branch_kinds(BRANCH_KINDS, has_policy=cfg.policy == "diffusion")
+        cfg.check_branch_kinds(BRANCH_KINDS, has_policy=cfg.has_policy_samples)
         if cfg.extra.get("floor", "default") != "default":
             raise SwmctlError("--random-floor is an OGBench option (LangTable's board has one colour)")
         if cfg.policy == "diffusion" and not cfg.policy_run:
             raise SwmctlError("--policy diffusion needs --policy-run RUN_DIR (a base policy made by "
                               "'swmctl train --kind policy')")
-        if cfg.policy != "diffusion" and cfg.policy_run:
-            raise SwmctlError(f"--policy-run only applies to --policy diffusion, not {cfg.policy}")
+        if cfg.policy == "planner" and not cfg.policy_run:
+            raise SwmctlError("--policy planner needs --policy-run RUN_DIR (a world model made by 'swmctl train', "
+                              "whose planning agent drives the trunk)")
+        if cfg.policy not in PROPOSED and cfg.policy_run:
+            raise SwmctlError(f"--policy-run only applies to --policy diffusion and planner, not {cfg.policy}")
         if cfg.task:
             block_set_for(parse_task(cfg.task), cfg.ood)
         noise = DEFAULT_NOISE_SCALE if cfg.noise_scale is None else float(cfg.noise_scale)
         prob = DEFAULT_RANDOM_PROB if cfg.random_prob is None else float(cfg.random_prob)
-        if cfg.policy == "diffusion":
+        if cfg.policy in PROPOSED:
             noise = DEFAULT_POLICY_NOISE if cfg.noise_scale is None else float(cfg.noise_scale)
             prob = 0.0
         elif cfg.policy != "noisy":
@@ -115,32 +121,36 @@ class LangTableWorld:
 
     def collect_episode(self, cfg: CollectConfig, seed: int, proposer: Any = None) -> tuple[Episode, EpisodeTimings]:
         """One trunk episode (and its branches when ``cfg.branches``); ``proposer`` (a
-        :class:`~swmctl.policies.proposer.PolicyProposer`) drives ``--policy diffusion``."""
+        :class:`~swmctl.policies.proposer.PolicyProposer`, or for ``planner`` a
+        :class:`~swmctl.planning.trunk.PlannerProposer`) drives ``--policy diffusion | planner``."""
         t0 = time.perf_counter()
         env = self._env(cfg)
         env.scene.timers = S.SceneTimers()
-        diffusion = cfg.policy == "diffusion"
-        if diffusion and proposer is None:
-            raise SwmctlError("--policy diffusion needs a base-policy proposer")
-        # a base-policy trunk has no scripted expert of its own: the task oracle (re-planned at
+        proposed = cfg.policy in PROPOSED
+        if proposed and proposer is None:
+            raise SwmctlError(f"--policy {cfg.policy} needs a proposer")
+        # a proposed trunk has no scripted expert of its own: the task oracle (re-planned at
         # every branch point) gives its branches the oracle kinds
-        policy = TaskOracle() if diffusion else make_policy(cfg)
+        policy = TaskOracle() if proposed else make_policy(cfg)
         obs, info = env.reset(seed=seed)
         # The policy's randomness is its own stream, derived from the seed (not the env's);
         # branches draw from another stream, so the trunk is the same with or without them.
         rng = np.random.default_rng([seed, 1])
         branch_rng = np.random.default_rng([seed, 2])
-        gen = None
-        if diffusion:
+        gen = branch_gen = None
+        if proposed:
             import torch
 
-            gen = torch.Generator().manual_seed(int(seed))
+            # the base's samples at the branch points draw from their own generator too (they used
+            # to share the trunk's, so a diffusion trunk changed when branches were added)
+            gen, branch_gen = torch.Generator().manual_seed(int(seed)), torch.Generator().manual_seed(int(seed) + 1)
             proposer.reset()
             proposer.observe(obs, info)
         policy.reset(info, rng)
         roller = None
         if cfg.branches:
-            propose = (lambda n: proposer.propose(n, gen)) if diffusion else None
+            sampler = policy_sampler(cfg, proposer) if proposed else None
+            propose = (lambda n: sampler.propose(n, branch_gen)) if sampler is not None else None
             roller = BranchRoller(env, cfg.branches, cfg.branch_horizon, propose, kinds=list(cfg.branch_kinds) or None)
         frames, actions, states = [obs], [], [env.state()]
         b_start: list[int] = []
@@ -163,7 +173,7 @@ class LangTableWorld:
                     b_states += s_list
                     b_steps += n
                     b_time += time.perf_counter() - tb
-                if diffusion:
+                if proposed:
                     if not chunk:
                         chunk = list(proposer.propose(1, gen)[0][:POLICY_EXECUTE])
                     a = chunk.pop(0) + rng.normal(0.0, cfg.noise_scale, 2)
@@ -171,7 +181,7 @@ class LangTableWorld:
                     a = policy.act(info)
                 a = np.clip(a, -0.03, 0.03).astype(np.float32)
                 obs, _, terminated, truncated, info = env.step(a)
-                if diffusion:
+                if proposed:
                     proposer.observe(obs, info)
                 actions.append(a)
                 frames.append(obs)

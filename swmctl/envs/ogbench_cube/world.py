@@ -16,9 +16,10 @@ trained base policy (``cfg.policy_run``) drives the trunk as in a closed-loop ev
 frames it reads are rendered as :class:`~swmctl.envs.ogbench_cube.gym_env.CubeWorldEnv` renders
 them, a proposal every ``POLICY_EXECUTE`` actions, Gaussian noise ``cfg.noise_scale`` on each
 executed action), so that the states and chunks a planner scores are in the data; half of each
-point's branches are then the base's own samples. ``planner``: the same, with the MPPI agent of a
-world model (``cfg.policy_run`` names its run, :mod:`swmctl.planning.trunk`) proposing, so that
-the states where the planner fails become the next model's branch points.
+point's branches are then the base's own samples. ``planner``: the same, with the planning agent of
+a world model (``cfg.policy_run`` names its run, :mod:`swmctl.planning.trunk`) proposing, so that
+the states where the planner fails become the next model's branch points: MPPI, or with
+``cfg.planner_base`` the best of that base's samples, which are then half the branches.
 
 ``cfg.extra``: ``{"render": "replay"}`` (default: replay with shadows off, the arm links hidden
 and no MSAA), ``"replay_full"`` (replay with OGBench's default visuals) or ``"inline"`` (OGBench's
@@ -37,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from swmctl.data.episode import BranchSet, Episode
-from swmctl.envs.base import CollectConfig, EpisodeTimings
+from swmctl.envs.base import CollectConfig, EpisodeTimings, policy_sampler
 from swmctl.envs.ogbench_cube.env import (
     CAMERA,
     CONTROL_TIMESTEP,
@@ -123,8 +124,8 @@ class OGBenchCubeWorld:
         cfg.check_branches()
         from swmctl.envs.ogbench_cube.branches import KINDS as BRANCH_KINDS
 
-        # a planner trunk plans one chunk at a time: it has no samples to branch on
-        cfg.check_branch_kinds(BRANCH_KINDS, has_policy=cfg.policy == "diffusion")
+        # a planner trunk plans one chunk at a time: only the base it plans from (--planner-base) has samples
+        cfg.check_branch_kinds(BRANCH_KINDS, has_policy=cfg.has_policy_samples)
         task: str | None = None
         if cfg.task is not None:
             task = parse_task(cfg.task).name
@@ -356,10 +357,11 @@ def simulate_policy(cfg: CollectConfig, seed: int, proposer: Any) -> SimResult:
     render_s = time.perf_counter() - render_s
     proposer.reset()
     proposer.observe(frame, info)
+    sampler = policy_sampler(cfg, proposer)
     ob, raw = env.sim_reading
     cm = _contact_model(env.sim)
     roller = (BranchRoller(env.sim, cfg.branches, cfg.branch_horizon, task, cm, kinds=policy_branch_kinds(cfg),
-                           propose=lambda n: proposer.propose(n, branch_gen)) if cfg.branches else None)
+                           propose=lambda n: sampler.propose(n, branch_gen)) if cfg.branches else None)
     branch_s = 0.0
     frames, qpos, qvel, actions = [frame], [raw["qpos"]], [raw["qvel"]], []
     chunk: list[np.ndarray] = []
@@ -392,12 +394,13 @@ def simulate_policy(cfg: CollectConfig, seed: int, proposer: Any) -> SimResult:
 
 def policy_branch_kinds(cfg: CollectConfig) -> list[str]:
     """The branch kinds of a proposed trunk: ``cfg.branch_kinds``, else for a base policy half
-    (rounded up) the base's own samples and the rest the world's mix; for a planner the mix."""
+    (rounded up) the base's own samples and the rest the world's mix; for a planner without a
+    base (--planner-base) the mix."""
     from swmctl.envs.ogbench_cube.branches import branch_plan
 
     if cfg.branch_kinds:
         return list(cfg.branch_kinds)
-    if cfg.policy == "planner":
+    if not cfg.has_policy_samples:
         return branch_plan(cfg.branches)
     n_policy = (cfg.branches + 1) // 2
     return ["policy"] * n_policy + branch_plan(cfg.branches - n_policy)
