@@ -382,3 +382,37 @@ def test_planner_trunk_inputs_are_one_line_errors(tiny_reach_model, tmp_path) ->
         with pytest.raises(SwmctlError, match=msg) as e:
             prepare_config(CollectConfig(env="ogbench", **kw))
         assert "\n" not in str(e.value)
+
+
+class StubPlannerOverBase:
+    """A stand-in planner trunk over a base (``PlannerProposer`` with ``--planner-base``): it plans
+    by taking the first of its base's samples; the base's samples are its ``base``."""
+
+    def __init__(self) -> None:
+        self.base = PixelProposer()
+
+    def reset(self) -> None:
+        self.base.reset()
+
+    def observe(self, frame, info) -> None:  # noqa: ANN001
+        self.base.observe(frame, info)
+
+    def propose(self, n: int, generator) -> np.ndarray:  # noqa: ANN001
+        assert n == 1
+        return self.base.propose(4, generator)[:1]
+
+
+def test_a_planner_over_a_base_takes_policy_branches_from_the_base() -> None:
+    def trunk(**kw):  # noqa: ANN003, ANN202
+        cfg = _cfg(policy="planner", policy_run="stub", planner_base="stub", max_steps=12, noise_scale=0.0, **kw)
+        return WORLD.collect_episode(cfg, 5, proposer=StubPlannerOverBase())[0]
+
+    plain, branched = trunk(), trunk(branches=4, branch_every=6, branch_horizon=5)
+    assert plain.attrs["policy"] == "planner"
+    assert np.array_equal(plain.actions, branched.actions)  # the base's branch samples use their own stream
+    br = branched.branches
+    assert [br.kinds[k] for k in br.kind] == (["policy"] * 2 + branch_plan(2)) * 2
+    # without a base, a planner's default mix has no policy kind
+    bare = WORLD.collect_episode(_cfg(policy="planner", policy_run="stub", max_steps=6, noise_scale=0.0, branches=4,
+                                      branch_every=6, branch_horizon=5), 5, proposer=StubPlannerOverBase())[0]
+    assert "policy" not in [bare.branches.kinds[k] for k in bare.branches.kind]
