@@ -370,6 +370,8 @@ def test_kill_9_mid_branching_resumes_to_the_same_collection(tmp_path):
     (["--branches", "2", "--branch-kinds", "oracle*0,random"], "bad --branch-kinds entry"),
     (["--branches", "2", "--branch-kinds", "policy*2"], "needs --policy diffusion"),
     (["--branch-kinds", "oracle"], "--branch-kinds needs --branches"),
+    (["--planner-base", "/nonexistent/run"], "--planner-base only applies to --policy planner"),
+    (["--policy", "planner"], "--policy planner needs --policy-run"),
 ])
 def test_bad_branch_options_are_one_line_errors(tmp_path, extra, msg):
     base = ["--env", "langtable", "--task", PUSH, "--seeds", "0", "--max-steps", "3", "--out", str(tmp_path / "o")]

@@ -70,7 +70,7 @@ class CollectReport:
 # --- worker side -------------------------------------------------------------------------------
 
 _WORLD_CACHE: dict[str, Any] = {}
-_PROPOSERS: dict[str, Any] = {}
+_PROPOSERS: dict[tuple[str, str | None], Any] = {}
 
 
 def load_trunk_proposer(cfg: CollectConfig) -> Any:
@@ -91,7 +91,7 @@ def _proposer(cfg: CollectConfig) -> Any:
     """The trunk's proposer of ``--policy diffusion | planner`` (loaded once per worker)."""
     if not cfg.policy_run:
         return None
-    key = f"{cfg.policy_run}|{cfg.planner_base}"
+    key = (cfg.policy_run, cfg.planner_base)
     p = _PROPOSERS.get(key)
     if p is None:
         import torch
@@ -200,7 +200,6 @@ def pack_pending(out: Path, manifest: dict[str, Any], pending: list[Path], env_m
 def prepare_config(cfg: CollectConfig) -> CollectConfig:
     """The world's checks and defaults, and a trunk's run (base policy or world model) resolved
     to its real path (a missing run is a one-line error before any work, not a crash in a worker)."""
-    cfg.check_planner_base()
     cfg = get_world(cfg.env).check_config(cfg)
     if cfg.policy_run:
         # loaded once here so that a folder that is not a base policy (or world model) of this

@@ -6,12 +6,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from swmctl.envs.base import CollectConfig
+from swmctl.envs.base import PROPOSED_POLICIES, CollectConfig
 from swmctl.errors import SwmctlError
 from swmctl.utils import validate
 
 NOISY_POLICIES = ("noisy", "mix")  # the policies that take --noise-scale / --random-prob
-NOISE_ONLY_POLICIES = ("diffusion", "planner")  # a proposed trunk with Gaussian action noise: --noise-scale only
+NOISE_ONLY_POLICIES = PROPOSED_POLICIES  # a proposed trunk with Gaussian action noise: --noise-scale only
 
 
 # Without --policy, collect what trains a world model best for no task in particular: scripted

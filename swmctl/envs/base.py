@@ -14,6 +14,11 @@ import numpy as np
 from swmctl.data.episode import Episode
 
 
+# Trunks driven by a proposer that reads the rendered frames (``policy_run`` names what proposes):
+# a trained base policy, or a world model's planning agent (swmctl.planning.trunk).
+PROPOSED_POLICIES = ("diffusion", "planner")
+
+
 @dataclass(frozen=True)
 class CollectConfig:
     """What to collect: the same config produces the same episode for the same seed."""
@@ -93,12 +98,21 @@ class CollectConfig:
         """Whether a base policy proposes at the branch points (branch kind 'policy' can be rolled)."""
         return self.policy == "diffusion" or (self.policy == "planner" and self.planner_base is not None)
 
-    def check_planner_base(self) -> None:
-        """``planner_base`` goes with ``--policy planner`` only (shared by every world)."""
+    def check_trunk_runs(self) -> None:
+        """One-line errors for the runs of a proposed trunk (shared by every world): ``policy_run``
+        is needed by, and only by, ``diffusion`` and ``planner``; ``planner_base`` by ``planner`` only."""
         from swmctl.errors import SwmctlError
 
         if self.planner_base is not None and self.policy != "planner":
             raise SwmctlError(f"--planner-base only applies to --policy planner, not {self.policy}")
+        if self.policy == "diffusion" and not self.policy_run:
+            raise SwmctlError("--policy diffusion needs --policy-run RUN_DIR (a base policy made by "
+                              "'swmctl train --kind policy')")
+        if self.policy == "planner" and not self.policy_run:
+            raise SwmctlError("--policy planner needs --policy-run RUN_DIR (a world model made by 'swmctl train', "
+                              "whose planning agent drives the trunk)")
+        if self.policy not in PROPOSED_POLICIES and self.policy_run:
+            raise SwmctlError(f"--policy-run only applies to --policy diffusion and planner, not {self.policy}")
 
 
 def parse_branch_kinds(text: str | None) -> tuple[str, ...]:

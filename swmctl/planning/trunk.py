@@ -44,14 +44,12 @@ class PlannerProposer:
         self.base: Any | None = None  # the base policy's proposer: its samples are the 'policy' branches
         proposals, objective = 1, None
         if base_run is not None:
-            from swmctl.planning.commands import AUTO_PLANNER, default_objective, default_planning
-            from swmctl.planning.spec import load_task_spec
+            from swmctl.planning.commands import AUTO_PLANNER, default_planning, task_objective
             from swmctl.policies.proposer import load_proposer
 
             self.base = load_proposer(Path(base_run), world, horizon)
             planner, proposals = default_planning(AUTO_PLANNER, None, 1, world)  # type: ignore[assignment]
-            spec_sets = any(g.objective for g in load_task_spec(world, task).subgoals)
-            objective = default_objective(planner, 1, None, spec_sets)
+            objective = task_objective(world, task, planner, 1, None)
         self.planner = planner
         self.agent = PlanningAgent(model, None, get_planner(planner), horizon=horizon, execute=execute,
                                    proposer=self.base, proposals=proposals, objective=objective)

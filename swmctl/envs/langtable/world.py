@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from swmctl.data.episode import Episode
+from swmctl.envs.base import PROPOSED_POLICIES as PROPOSED
 from swmctl.envs.base import CollectConfig, EpisodeTimings, policy_sampler
 from swmctl.envs.langtable import scene as S
 from swmctl.envs.langtable.blocks import BLOCK_HEIGHT, display_name
@@ -24,9 +25,6 @@ DEFAULT_NOISE_SCALE = 0.01
 DEFAULT_RANDOM_PROB = 0.1
 DEFAULT_POLICY_NOISE = 0.003  # --policy diffusion | planner: Gaussian noise on the executed actions
 POLICY_EXECUTE = 4  # --policy diffusion | planner: actions executed per proposed chunk (the planner's loop)
-# trunks driven by a proposer that reads the rendered frames (cfg.policy_run names what proposes):
-# a base policy, or a world model's planning agent (swmctl.planning.trunk)
-PROPOSED = ("diffusion", "planner")
 # Expert pushes succeed at a centre distance of 0.075 m, but the task spec's main question asks
 # "touching" (< 0.05 m): after success an expert push episode goes on (the oracle aims at 0.05 m)
 # until the blocks touch, for at most this many steps, so "touching: yes after a push" is in the data.
@@ -61,14 +59,7 @@ class LangTableWorld:
         cfg.check_branch_kinds(BRANCH_KINDS, has_policy=cfg.has_policy_samples)
         if cfg.extra.get("floor", "default") != "default":
             raise SwmctlError("--random-floor is an OGBench option (LangTable's board has one colour)")
-        if cfg.policy == "diffusion" and not cfg.policy_run:
-            raise SwmctlError("--policy diffusion needs --policy-run RUN_DIR (a base policy made by "
-                              "'swmctl train --kind policy')")
-        if cfg.policy == "planner" and not cfg.policy_run:
-            raise SwmctlError("--policy planner needs --policy-run RUN_DIR (a world model made by 'swmctl train', "
-                              "whose planning agent drives the trunk)")
-        if cfg.policy not in PROPOSED and cfg.policy_run:
-            raise SwmctlError(f"--policy-run only applies to --policy diffusion and planner, not {cfg.policy}")
+        cfg.check_trunk_runs()
         if cfg.task:
             block_set_for(parse_task(cfg.task), cfg.ood)
         noise = DEFAULT_NOISE_SCALE if cfg.noise_scale is None else float(cfg.noise_scale)
@@ -149,7 +140,7 @@ class LangTableWorld:
         policy.reset(info, rng)
         roller = None
         if cfg.branches:
-            sampler = policy_sampler(cfg, proposer) if proposed else None
+            sampler = policy_sampler(cfg, proposer)  # None for a scripted trunk (no proposer)
             propose = (lambda n: sampler.propose(n, branch_gen)) if sampler is not None else None
             roller = BranchRoller(env, cfg.branches, cfg.branch_horizon, propose, kinds=list(cfg.branch_kinds) or None)
         frames, actions, states = [obs], [], [env.state()]

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from swmctl.data.episode import BranchSet, Episode
+from swmctl.envs.base import PROPOSED_POLICIES as PROPOSED
 from swmctl.envs.base import CollectConfig, EpisodeTimings, policy_sampler
 from swmctl.envs.ogbench_cube.env import (
     CAMERA,
@@ -55,8 +56,6 @@ from swmctl.errors import SwmctlError
 MAX_STEPS = 200  # paper: 200 steps at 10 Hz
 POLICIES: tuple[str, ...] = ("expert", "noisy", "play", "random", "mix", "diffusion", "planner")
 NEEDS_TASK = ("expert", "noisy", "mix", "diffusion", "planner")
-# trunks driven by a proposer that reads the rendered frames (cfg.policy_run names what proposes)
-PROPOSED = ("diffusion", "planner")
 POLICY_EXECUTE = 4  # --policy diffusion: actions executed per proposal (the planners' loop)
 # --policy diffusion: std of the Gaussian noise on each executed action (actions lie in [-1, 1]);
 # the base's own samples already vary, the noise only widens the states the trunk visits
@@ -113,14 +112,7 @@ class OGBenchCubeWorld:
         if cfg.policy not in POLICIES:
             raise SwmctlError(f"unknown policy {cfg.policy!r} for env ogbench: choose one of {', '.join(POLICIES)}")
         proposed = cfg.policy in PROPOSED
-        if cfg.policy == "diffusion" and not cfg.policy_run:
-            raise SwmctlError("--policy diffusion needs --policy-run RUN_DIR (a base policy made by "
-                              "'swmctl train --kind policy')")
-        if cfg.policy == "planner" and not cfg.policy_run:
-            raise SwmctlError("--policy planner needs --policy-run RUN_DIR (a world model made by 'swmctl train', "
-                              "whose MPPI agent drives the trunk)")
-        if not proposed and cfg.policy_run:
-            raise SwmctlError(f"--policy-run only applies to --policy diffusion and planner, not {cfg.policy}")
+        cfg.check_trunk_runs()
         cfg.check_branches()
         from swmctl.envs.ogbench_cube.branches import KINDS as BRANCH_KINDS
 
