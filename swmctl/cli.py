@@ -359,8 +359,11 @@ def compare_cmd(
     b: Path = typer.Argument(..., help="Another, of the same seeds."),
     json_out: bool = typer.Option(False, "--json", help="Print the comparison as JSON."),
 ) -> None:
-    """Two evaluations paired by seed: each one's success with a 95% Wilson interval, the seeds won
-    by one alone, and the exact McNemar p-value of that split (seeds both finished)."""
+    """Compare two evaluations of the same seeds, paired by seed.
+
+    Prints each one's success with a 95% Wilson interval, the seeds won by one alone, and the
+    exact McNemar p-value of that split (over the seeds both finished).
+    """
     import json
 
     from swmctl.evaluation.paired import compare_evals
@@ -403,9 +406,11 @@ def bench_speed(
     avd: Optional[Path] = typer.Option(None, help="AVD run folder (default: an untrained default-size AVD model)."),
     json_out: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """Time one planned action chunk: MPPI (8 iterations x 16 samples), gradient (10 iterations,
-    one candidate) and AVD (MPPI 10 x 16 on predicted frames), horizon 16, sub-chunk 8; and batched
-    vs one-call-per-row scoring."""
+    """Time one planned action chunk for each planner, and batched against per-row scoring.
+
+    Planners: MPPI (8 iterations x 16 samples), gradient (10 iterations, one candidate) and AVD
+    (MPPI 10 x 16 on predicted frames); horizon 16, sub-chunk 8.
+    """
     from swmctl.planning.commands import run_bench_speed
 
     run_bench_speed(model, world, task, repeats, json_out, avd=avd)
