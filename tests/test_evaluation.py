@@ -94,6 +94,29 @@ def test_a_resume_with_other_weights_at_the_same_path_is_an_error(tiny_model, tm
     assert (out / FILE).exists()
 
 
+def test_a_resume_knows_the_model_by_its_weights_not_by_the_path(tiny_model, tmp_path, monkeypatch):
+    """The same run named by a relative path, an absolute one or a copy resumes; other weights at
+    another path are refused; other settings still are."""
+    import shutil
+
+    model = tmp_path / "runs" / "model"
+    shutil.copytree(tiny_model, model)
+    out = tmp_path / "ev"
+    monkeypatch.chdir(tmp_path)
+    evaluate(_cfg("runs/model", seeds=(6000,)), out)
+    info = evaluate(_cfg(str(model), seeds=(6000, 6001)), out)  # absolute path, same weights
+    assert info["aggregated"]["episodes"] == 2
+    copy = tmp_path / "copy"
+    shutil.copytree(model, copy)
+    assert evaluate(_cfg(copy, seeds=(6000, 6001)), out)["aggregated"]["episodes"] == 2
+    weights = copy / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:-1] + bytes([weights.read_bytes()[-1] ^ 1]))
+    with pytest.raises(SwmctlError, match="model weights changed"):
+        evaluate(_cfg(copy, seeds=(6000, 6001, 6002)), out)
+    with pytest.raises(SwmctlError, match="other settings"):
+        evaluate(_cfg(model, seeds=(6000,), execute=2), out)
+
+
 def test_evaluate_in_two_worker_processes_matches_one(tiny_model, tmp_path):
     one = evaluate(_cfg(tiny_model), tmp_path / "one")
     two = evaluate(_cfg(tiny_model), tmp_path / "two", workers=2)

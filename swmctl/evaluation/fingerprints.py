@@ -4,7 +4,8 @@ An evaluation folder resumes by its settings, and its settings name checkpoints 
 retrained into the same folder, or a package whose shipped model was replaced, keeps the path:
 without the weights' own fingerprint a resumed evaluation would silently mix episodes of two
 models. ``eval_weights.json`` records a sha256 per checkpoint; a resume whose weights differ is an
-error.
+error. Where every checkpoint has a recorded fingerprint, the fingerprint is its identity and the
+path is not: the same run named by a relative or an absolute path, or a copy of it, resumes.
 """
 
 from __future__ import annotations
@@ -49,15 +50,22 @@ def checkpoint_digests(model: str | None, policies: dict[str, str], avd: str | N
     return out
 
 
+def recorded_digests(folder: Path) -> dict[str, str]:
+    """The fingerprints ``folder`` recorded, by role ({} before the fingerprints existed)."""
+    path = Path(folder) / FILE
+    old = read_json(path, "checkpoint fingerprints") if path.exists() else {}
+    if not isinstance(old, dict):
+        raise SwmctlError(f"{path}: expected a JSON object of checkpoint fingerprints")
+    return old
+
+
 def check_and_record(folder: Path, digests: dict[str, str]) -> None:
     """Raise if ``folder`` recorded other weights for a role; then record ``digests``. Folders
     written before the fingerprints existed cannot be checked: their record starts now."""
     path = folder / FILE
-    old = read_json(path, "checkpoint fingerprints") if path.exists() else {}
-    if not isinstance(old, dict):
-        raise SwmctlError(f"{path}: expected a JSON object of checkpoint fingerprints")
+    old = recorded_digests(folder)
     changed = sorted(k for k, v in digests.items() if k in old and old[k] != v)
     if changed:
         raise SwmctlError(f"{folder}: the {', '.join(changed)} weights changed since this evaluation began "
-                          "(same path, other checkpoint); use another --out")
+                          "(another checkpoint); use another --out")
     write_json_atomic(path, {**old, **digests})

@@ -22,7 +22,7 @@ import numpy as np
 from swmctl.errors import SwmctlError
 from swmctl.evaluation.envs import check_task, make_eval_env, success_of
 from swmctl.data.manifest import read_json
-from swmctl.evaluation.fingerprints import check_and_record, checkpoint_digests
+from swmctl.evaluation.fingerprints import check_and_record, checkpoint_digests, recorded_digests
 from swmctl.evaluation.intervals import wilson_interval
 from swmctl.evaluation.records import load_episode_records
 from swmctl.planning.spec import check_done_threshold, check_objective
@@ -387,6 +387,21 @@ def summarize(cfg: EvalConfig, records: list[dict[str, Any]], eval_s: float) -> 
     }
 
 
+def without_checkpoint_paths(identity: dict[str, Any]) -> dict[str, Any]:
+    """An evaluation's settings with each checkpoint path replaced by whether one is given (or
+    how many subgoal policies), for comparing two runs whose weights' fingerprints match."""
+    d = dict(identity)
+    for key in ("model", "policy"):
+        d[key] = d.get(key) is not None
+    if "subgoal_policies" in d:
+        d["subgoal_policies"] = len(d["subgoal_policies"])
+    settings = dict(d.get("planner_settings") or {})
+    if "avd" in settings:
+        settings["avd"] = settings["avd"] is not None
+        d["planner_settings"] = settings
+    return d
+
+
 def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
              on_episode: Callable[[dict[str, Any], int, int], None] | None = None) -> dict[str, Any]:
     """Run (or resume) the evaluation of ``cfg`` into ``out``; returns the eval_info dict."""
@@ -396,12 +411,18 @@ def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
         raise SwmctlError(f"--out {out} is a file, not a folder")
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / CONFIG
+    policies = {"policy": cfg.policy} if cfg.policy else {f"policy_{i}": p for i, p in enumerate(cfg.subgoal_policies)}
+    digests = checkpoint_digests(cfg.model, policies, cfg.planner_settings.get("avd"))
     if cfg_path.exists():
         old = read_json(cfg_path, "evaluation settings")
-        if old != json.loads(json.dumps(cfg.identity())):
+        new = json.loads(json.dumps(cfg.identity()))
+        if digests and set(recorded_digests(out)) == set(digests):
+            # every checkpoint is known by its weights: the path that names it may differ
+            # (relative or absolute, a copy), the weights may not (check_and_record below)
+            old, new = without_checkpoint_paths(old), without_checkpoint_paths(new)
+        if old != new:
             raise SwmctlError(f"{out} holds an evaluation with other settings; use another --out")
-    policies = {"policy": cfg.policy} if cfg.policy else {f"policy_{i}": p for i, p in enumerate(cfg.subgoal_policies)}
-    check_and_record(out, checkpoint_digests(cfg.model, policies, cfg.planner_settings.get("avd")))
+    check_and_record(out, digests)
     write_json_atomic(cfg_path, cfg.identity())
     done = {s: r for s, r in load_episode_records(out / EPISODES).items() if s in set(cfg.seeds)}
     video_seeds = set(list(cfg.seeds)[:max(0, videos)])
