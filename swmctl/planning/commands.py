@@ -167,14 +167,15 @@ def default_objective(planner: str | None, n_policies: int, objective: str | Non
     return objective
 
 
-def task_objective(world: str, task: str, planner: str | None, n_policies: int, objective: str | None) -> str | None:
-    """``default_objective`` for ``task``, whose spec is read only when the default could apply."""
-    if objective is None and planner == "gradient" and n_policies >= 1:
+def task_objective(world: str, task: str, planner: str | None, n_policies: int) -> str | None:
+    """``default_objective`` for ``task`` when no --objective is given; the spec is read only
+    when that default could apply."""
+    if planner == "gradient" and n_policies >= 1:
         from swmctl.planning.spec import load_task_spec
 
         spec_sets = any(g.objective for g in load_task_spec(world, task).subgoals)
-        return default_objective(planner, n_policies, objective, spec_sets)
-    return objective
+        return default_objective(planner, n_policies, None, spec_sets)
+    return None
 
 
 def default_planning(planner: str | None, proposals: int | None, n_policies: int,
@@ -269,7 +270,7 @@ def run_eval(req: EvalRequest) -> dict[str, Any]:
     subgoal_policies = tuple(str(p) for p in resolved) if len(resolved) > 1 else ()
     world = _world_of(ckpt, resolved[0] if resolved else None)
     if objective is None:
-        objective = task_objective(world, req.task, planner, n_policies, objective)
+        objective = task_objective(world, req.task, planner, n_policies)
         if objective is not None:
             note = f"objective: {objective} (the default for gradient over a base policy; --objective logprob chooses)"
             chosen_note = note if chosen_note is None else f"{chosen_note}\n{note}"

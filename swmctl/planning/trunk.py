@@ -49,7 +49,7 @@ class PlannerProposer:
 
             self.base = load_proposer(Path(base_run), world, horizon)
             planner, proposals = default_planning(AUTO_PLANNER, None, 1, world)  # type: ignore[assignment]
-            objective = task_objective(world, task, planner, 1, None)
+            objective = task_objective(world, task, planner, 1)
         self.planner = planner
         self.agent = PlanningAgent(model, None, get_planner(planner), horizon=horizon, execute=execute,
                                    proposer=self.base, proposals=proposals, objective=objective)

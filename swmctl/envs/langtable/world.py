@@ -9,8 +9,7 @@ from typing import Any
 import numpy as np
 
 from swmctl.data.episode import Episode
-from swmctl.envs.base import PROPOSED_POLICIES as PROPOSED
-from swmctl.envs.base import CollectConfig, EpisodeTimings, policy_sampler
+from swmctl.envs.base import PROPOSED_POLICIES as PROPOSED, CollectConfig, EpisodeTimings, policy_sampler
 from swmctl.envs.langtable import scene as S
 from swmctl.envs.langtable.blocks import BLOCK_HEIGHT, display_name
 from swmctl.envs.langtable.env import EPISODE_STEPS, LangTableEnv

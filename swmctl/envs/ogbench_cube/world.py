@@ -38,8 +38,7 @@ from typing import Any
 import numpy as np
 
 from swmctl.data.episode import BranchSet, Episode
-from swmctl.envs.base import PROPOSED_POLICIES as PROPOSED
-from swmctl.envs.base import CollectConfig, EpisodeTimings, policy_sampler
+from swmctl.envs.base import PROPOSED_POLICIES as PROPOSED, CollectConfig, EpisodeTimings, policy_sampler
 from swmctl.envs.ogbench_cube.env import (
     CAMERA,
     CONTROL_TIMESTEP,
