@@ -6,9 +6,11 @@
 #
 # Two lanes run side by side, one CPU thread each (LangTable; OGBench). Every step is
 # resumable: re-running the script skips finished collections and resumes trainings.
-# On 2 CPU cores about 11 hours in all. The LangTable lane is the long one: ~70 min world-model
-# collection, 60 min world model, 6 x (11 min demonstrations + 45 min policy), 32 + 31 min policy
-# branches, 30 min + 3 x 3,000 steps (about 30-40 min each alone) of fine-tuning. The stage times measured 2026-12-15 are in README "Shipped models".
+# On 2 CPU cores about 12.5 hours in all. The LangTable lane is the long one: ~70 min world-model
+# collection, 60 min world model, 6 x (11 min demonstrations + 45 min policy), 32 + 31 + 15 min
+# policy branches, 30 min + 5 x 3,000 steps (about 30-65 min each) of fine-tuning. The stage
+# times measured 2026-12-15 are in README "Shipped models"; the seventh stage's (2026-12-22):
+# 15 min of branches and 63 min of fine-tuning on one thread beside another job.
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
 W=$(realpath -m "${1:-build/defaults}")
@@ -96,8 +98,18 @@ langtable_lane() {
   [ -f lt_saqa_w4/meta.json ] || swmctl make-saqa lt_br_expert_push_* lt_brpol4_push_* lt_play --out lt_saqa_w4 \
       --test-seeds 15-19,35-39,50-59 --no-progress
   swmctl train --saqa lt_saqa_w4 --out lt_swm_ft6 --config "$CFG/swm_langtable_finetune6.yaml" --init-from lt_swm_ft4
-  swmctl train --eval-only --model lt_swm_ft6 --saqa lt_saqa --json > lt_swm_ft6_eval.json
-  swmctl train --eval-only --model lt_swm_ft6 --saqa lt_saqa_ood --json > lt_swm_ft6_eval_ood.json
+  # seventh stage: branches of the shipped base's own samples (seeds 0-39, push_away chunks) with the
+  # same expert push branches and play, 3,000 steps of the sixth stage's recipe from lt_swm_ft6
+  # (red moon -> blue cube 88 -> 95 of 100 seeds, and 80 -> 87 on a red moon -> green star base none
+  # of the models saw; docs/world-model.md "The planner's own states (DAgger)", the control)
+  swmctl collect --env langtable --policy diffusion --policy-run lt_policy_push_red_moon_to_blue_cube \
+      --task push_red_moon_to_blue_cube --seeds 0-39 --branches 8 --branch-every 8 \
+      --branch-kinds 'policy*4,oracle,push_away*2,oracle_noise' --noise-scale 0.003 --out lt_brpol7_push_red_moon_to_blue_cube
+  [ -f lt_saqa_w7/meta.json ] || swmctl make-saqa lt_br_expert_push_* lt_brpol7_push_* lt_play --out lt_saqa_w7 \
+      --test-seeds 15-19,35-39,50-59 --no-progress
+  swmctl train --saqa lt_saqa_w7 --out lt_swm_ft7 --config "$CFG/swm_langtable_finetune6.yaml" --init-from lt_swm_ft6
+  swmctl train --eval-only --model lt_swm_ft7 --saqa lt_saqa_w7 --json > lt_swm_ft7_eval.json
+  swmctl train --eval-only --model lt_swm_ft7 --saqa lt_saqa_ood --json > lt_swm_ft7_eval_ood.json
 }
 
 ogbench_lane() {
@@ -168,12 +180,12 @@ wait $og
 
 # closed-loop measurements for the model cards (seeds 6000-6049 are never trained on)
 cd "$W"
-swmctl eval --task reach_blue_cube --model lt_swm_ft6 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+swmctl eval --task reach_blue_cube --model lt_swm_ft7 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_lt_reach_blue_cube
-swmctl eval --task separate_green_star --model lt_swm_ft6 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+swmctl eval --task separate_green_star --model lt_swm_ft7 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_lt_separate_green_star
 for t in reach_purple_cube separate_green_moon; do
-  swmctl eval --task $t --ood --model lt_swm_ft6 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+  swmctl eval --task $t --ood --model lt_swm_ft7 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
       --no-report --no-progress --out eval_lt_ood_$t
 done
 swmctl eval --task reach_red --model og_swm_ft2 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
@@ -182,17 +194,17 @@ swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --mode
     --proposals 16 --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy_swm
 swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy
-swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --model lt_swm_ft6 \
+swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --model lt_swm_ft7 \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy_swm
 swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy
 
 SHIP="python $HERE/ship_checkpoint.py"
-$SHIP lt_swm_ft6/best swm_langtable --eval-only lt_swm_ft6_eval.json --eval-only lt_swm_ft6_eval_ood.json \
+$SHIP lt_swm_ft7/best swm_langtable --eval-only lt_swm_ft7_eval.json --eval-only lt_swm_ft7_eval_ood.json \
     --eval eval_lt_reach_blue_cube --eval eval_lt_separate_green_star \
     --eval eval_lt_ood_reach_purple_cube --eval eval_lt_ood_separate_green_moon --eval eval_lt_policy_swm \
-    --note "data: scripts/build_default_models.sh (LangTable lane), seeds 0-99, plus branches of five base policies' samples (seeds 0-59 / 0-39, then with push_away seeds 0-39 / 40-59), then branches of four bases' samples (seeds 0-19) with the expert push branches and play; held out: seeds 25-29,35-39,50-59,90-99 (the last stage: 15-19,35-39,50-59)" \
-    --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread, then scripts/defaults/swm_langtable_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_langtable_finetune2.yaml, 3,000 steps, then scripts/defaults/swm_langtable_finetune3.yaml (graded ranking loss), 3,000 steps, then scripts/defaults/swm_langtable_finetune4.yaml (graded loss at weight 2), 3,000 steps, then scripts/defaults/swm_langtable_finetune6.yaml (graded loss at weight 4, on branches of four bases), 3,000 steps"
+    --note "data: scripts/build_default_models.sh (LangTable lane), seeds 0-99, plus branches of five base policies' samples (seeds 0-59 / 0-39, then with push_away seeds 0-39 / 40-59), then branches of four bases' samples (seeds 0-19) with the expert push branches and play, then branches of the shipped base's samples (seeds 0-39) with the same; held out: seeds 25-29,35-39,50-59,90-99 (the last two stages: 15-19,35-39,50-59)" \
+    --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread, then scripts/defaults/swm_langtable_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_langtable_finetune2.yaml, 3,000 steps, then scripts/defaults/swm_langtable_finetune3.yaml (graded ranking loss), 3,000 steps, then scripts/defaults/swm_langtable_finetune4.yaml (graded loss at weight 2), 3,000 steps, then scripts/defaults/swm_langtable_finetune6.yaml (graded loss at weight 4, on branches of four bases), 3,000 steps, then the same recipe on branches of the shipped base, 3,000 steps"
 $SHIP og_swm_ft2/best swm_ogbench --eval-only og_swm_ft2_eval.json --eval eval_og_reach_red --eval eval_og_policy_swm \
     --note "data: 100 expert stack_blue_yellow + 100 mix episodes with branches, seeds 0-99 (held out 90-99); then branches of the stack_blue_yellow / stack_blue_green bases' samples (seeds 0-29 / 0-19,25-29) and 30 + 30 expert / mix episodes with branches (seeds 100-129); held out: 25-29, 125-129; then 80 noisy reach episodes of the four cubes (seeds 200-279) and 50 reach episodes driven by the second stage's MPPI agent (seeds 300-349), both with reach-heavy branches, 15 base-policy episodes (seeds 0-14) and the expert / mix anchors; held out: 12-14, 125-129 and the last seeds of each reach block" \
     --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread, then scripts/defaults/swm_ogbench_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_ogbench_finetune2.yaml (--init-from), 30 minutes (2,000 steps beside three other jobs)"
