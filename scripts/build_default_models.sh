@@ -110,6 +110,10 @@ langtable_lane() {
   swmctl train --saqa lt_saqa_w7 --out lt_swm_ft7 --config "$CFG/swm_langtable_finetune6.yaml" --init-from lt_swm_ft6
   swmctl train --eval-only --model lt_swm_ft7 --saqa lt_saqa_w7 --json > lt_swm_ft7_eval.json
   swmctl train --eval-only --model lt_swm_ft7 --saqa lt_saqa_ood --json > lt_swm_ft7_eval_ood.json
+  # the AVD baseline (docs/baselines.md "One push row with all four columns"): one push task's
+  # demonstrations, play and the expert push branches' trunks
+  swmctl train --kind avd --data lt_expert_push_red_moon_to_green_star --data lt_play --data lt_br_expert_push_* \
+      --out lt_avd --config "$CFG/avd_langtable.yaml"
 }
 
 ogbench_lane() {
@@ -212,6 +216,8 @@ $SHIP lt_policy_push_red_moon_to_blue_cube/best policy_push_red_moon_to_blue_cub
     --note "data: 1,800 expert demonstrations (seeds 0-1799); training: scripts/defaults/policy_langtable.yaml, 45 minutes"
 $SHIP og_policy_stack_blue_yellow/best policy_stack_blue_yellow --eval eval_og_policy \
     --note "data: 300 expert demonstrations (seeds 0-299); training: scripts/defaults/policy_ogbench.yaml, 12,000 steps (83 minutes on one thread beside two other jobs)"
+$SHIP lt_avd/last avd_langtable \
+    --note "data: 1,800 expert push_red_moon_to_green_star demonstrations (seeds 0-1799), 60 play episodes and the expert push branches' trunks (seeds 0-39); training: scripts/defaults/avd_langtable.yaml, 4,030 steps"
 $SHIP og_avd/last avd_ogbench \
     --note "data: 300 expert stack_blue_yellow demonstrations (seeds 0-299, 8 held out); training: scripts/defaults/avd_ogbench.yaml, 45 minutes on one thread"
 du -sh "$HERE/../swmctl/pretrained"

@@ -144,7 +144,7 @@ def test_objective_reaches_the_swm_cells_only(lt_model, avd_run, tmp_path, capsy
     assert e.value.code == 2 and "--objective" in capsys.readouterr().err
 
 
-def test_shipped_names_the_packaged_checkpoints_and_a_missing_one_is_one_line(tmp_path, capsys):
+def test_shipped_names_the_packaged_checkpoints_and_a_missing_one_is_one_line(tmp_path, capsys, monkeypatch):
     """'shipped' for --model-WORLD / --avd-WORLD resolves to swmctl/pretrained/; a world without a
     shipped AVD is a one-line usage error, not a training run."""
     from swmctl import pretrained
@@ -154,10 +154,12 @@ def test_shipped_names_the_packaged_checkpoints_and_a_missing_one_is_one_line(tm
     cfg = mod.config_from_args(mod.parser().parse_args(args))
     assert cfg.avd_runs == {"ogbench": str(pretrained.avd_path("ogbench"))}
     assert Path(cfg.models["ogbench"]) == pretrained.world_model_path("ogbench").resolve()
-    if pretrained.avd_path("langtable") is None:
-        assert mod.main(["--root", str(tmp_path / "t"), "--avd-langtable", "shipped", "--dry-run"]) == 2
-        err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and "--avd-langtable shipped" in err
+    # a pretrained folder without a LangTable AVD (the package ships one since 2026-12-24)
+    monkeypatch.setenv("SWMCTL_PRETRAINED", str(tmp_path / "empty"))
+    assert pretrained.avd_path("langtable") is None
+    assert mod.main(["--root", str(tmp_path / "t"), "--avd-langtable", "shipped", "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--avd-langtable shipped" in err
 
 
 def test_undo_threshold_reaches_the_cells_that_switch_subgoals(lt_model, avd_run, tmp_path, capsys):
