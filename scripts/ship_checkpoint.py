@@ -42,7 +42,9 @@ def success_line(folder: Path) -> str:
     c, a = info["config"], info["aggregated"]
     agent = (c["planner"] or "policy alone") + (" + base policy" if c["planner"] and c["policy"] else "")
     if c["planner"] and c["policy"] and int(c.get("proposals") or 1) > 1:
-        agent += f" (best of {c['proposals']} proposals)"
+        # gradient / select refine or pick the best proposal; MPPI and AVD start their sampling from them
+        picks = c["planner"] in ("gradient", "select")
+        agent += f" (best of {c['proposals']} proposals)" if picks else f" (from {c['proposals']} base proposals)"
     if c["planner"]:  # evaluations from before the objective existed planned on probabilities
         agent += f" (value {objective_label(c)})"
     lo, hi = a["ci95"]
