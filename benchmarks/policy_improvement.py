@@ -9,6 +9,12 @@ table, for LangTable push (and its OOD block set, and the multi-step tasks) and 
 ``shipped`` in place of a run folder (``--model-ogbench shipped``, ``--avd-ogbench shipped``)
 takes the checkpoint packaged in swmctl/pretrained/.
 
+Cells made elsewhere join the table: ``--policy-run TASK=RUN`` and ``--idql-run TASK=RUN`` use
+trained runs instead of collecting and training, and ``--adopt ROW/COLUMN=DIR[,DIR]`` copies the
+episodes of ``swmctl eval`` folders into that cell (only if they ran with the cell's settings and
+the same weights, checked by fingerprint), so ``--stages eval`` writes the table without
+replaying them. ``--dry-run`` names each cell's ROW/COLUMN.
+
 Every stage is a cell with a done-marker under ROOT/cells: re-running skips finished cells and
 resumes the unfinished one (collect skips finished episodes, training resumes from last/, the
 evaluation from its finished episodes). ``--dry-run`` prints the cells (done / to do / blocked)
@@ -75,6 +81,12 @@ def parser() -> argparse.ArgumentParser:
     add("--avd-langtable", default=None,
         help="a trained LangTable AVD run, or 'shipped' for the packaged one (skips AVD training)")
     add("--avd-ogbench", default=None, help="a trained OGBench AVD run, or 'shipped' (skips AVD training)")
+    add("--policy-run", action="append", default=[], metavar="TASK=RUN",
+        help="a trained base policy for TASK (TASK_ood for the OOD scene's) instead of collecting and training one")
+    add("--idql-run", action="append", default=[], metavar="TASK=RUN", help="a trained IDQL agent for TASK")
+    add("--adopt", action="append", default=[], metavar="ROW/COLUMN=DIR[,DIR...]",
+        help="evaluation folders run elsewhere (swmctl eval) with this cell's settings and weights: their "
+             "episodes are copied in, not run again; a folder with other settings or weights is refused")
     add("--workers", type=int, default=2)
     add("--videos", type=int, default=1, help="videos per evaluation cell")
     add("--dry-run", action="store_true", help="print the cells (done / to do) and run nothing")
@@ -119,6 +131,19 @@ def shipped_or_path(value: str | None, world: str, kind: str) -> str | None:
     return str(path)
 
 
+def named_values(values: Sequence[str], flag: str) -> dict[str, str]:
+    """['A=x', 'B=y'] -> {'A': 'x', 'B': 'y'} (one line for a value without '=' or a name given twice)."""
+    out: dict[str, str] = {}
+    for item in values:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip() or not value.strip():
+            raise SwmctlError(f"{flag} {item!r}: use NAME=VALUE")
+        if name.strip() in out:
+            raise SwmctlError(f"{flag}: {name.strip()} given twice")
+        out[name.strip()] = value.strip()
+    return out
+
+
 def config_from_args(args: argparse.Namespace) -> TableConfig:
     from swmctl.model.commands import resolve_checkpoint
     from swmctl.planning.commands import parse_settings
@@ -139,6 +164,8 @@ def config_from_args(args: argparse.Namespace) -> TableConfig:
         idql_settings=parse_settings(args.idql_set), avd_settings=parse_settings(args.avd_set),
         avd_proposals=args.avd_proposals,
         avd_runs={w: given["avd", w] for w in ("langtable", "ogbench") if given["avd", w]},
+        policy_runs=named_values(args.policy_run, "--policy-run"), idql_runs=named_values(args.idql_run, "--idql-run"),
+        adopt={k: parse_list(v) for k, v in named_values(args.adopt, "--adopt").items()},
         workers=args.workers, videos=args.videos, progress=not args.no_progress)
 
 

@@ -261,6 +261,62 @@ def test_dry_run_lists_the_cells_and_runs_nothing(lt_model, tmp_path, capsys):
     assert "--poll must be > 0" in capsys.readouterr().err
 
 
+def test_cells_run_elsewhere_join_the_table_by_fingerprint_without_replaying(lt_model, avd_run, tmp_path, monkeypatch,
+                                                                            capsys):
+    """--policy-run uses a trained base; --adopt copies a plain evaluation's episodes into the cell
+    (another path to the same weights is fine) and nothing is replayed; other settings or other
+    weights are refused in one line, and the user's typos too."""
+    from swmctl.evaluation import runner
+
+    first = tiny_config(tmp_path / "a", lt_model, avd_run, columns=("base",), seeds=(6000, 6001))
+    done = im.run_table(first, say=lambda s: None)["rows"][0]["cells"]["base"]
+    run = tmp_path / "a" / "policies" / PUSH
+    link = tmp_path / "link_to_run"
+    link.symlink_to(run)
+    source = tmp_path / "plain_eval"  # what `swmctl eval --policy RUN --seeds 6000-6001` writes
+    evaluate(EvalConfig(world="langtable", task=PUSH, seeds=(6000, 6001), policy=str(link), planner=None, max_steps=4),
+             source)
+
+    def replayed(*a, **k):
+        raise AssertionError("an adopted episode was run again")
+
+    monkeypatch.setattr(runner, "_worker_run", replayed)
+    cfg = tiny_config(tmp_path / "b", lt_model, avd_run, columns=("base",), seeds=(6000, 6001), stages=("eval",),
+                      policy_runs={PUSH: str(run)}, adopt={f"{PUSH}/base": (str(source),)})
+    plan = im.Plan(cfg)
+    assert set(plan.cells) == {f"eval/{PUSH}/base"}  # no collection, no training
+    assert "adopts the episodes of 1 folder(s)" in "\n".join(im.describe(plan))
+    table = im.run_table(cfg, say=lambda s: None)
+    cell = table["rows"][0]["cells"]["base"]
+    assert cell["status"] == "done" and cell["adopted_episodes"] == 2
+    assert cell["successes"] == done["successes"] and cell["episodes"] == 2
+    assert table["rows"][0]["base_policies"] == [{"task": PUSH, "ood": False, "status": "given", "run": str(run)}]
+    wall = sum(json.loads(p.read_text())["wall_s"] for p in (source / "episodes").glob("seed_*.json"))
+    assert table["work_s"] >= wall - 0.01  # the adopted episodes' own seconds
+    assert "| given |" in (tmp_path / "b" / "table.md").read_text()
+    # other settings (longer episodes) or other weights: the cell fails in one line, nothing is copied
+    other = tiny_policy(seed=1)
+    other.save(tmp_path / "other")
+    for name, kw, why in (("c", {"eval_max_steps": 5}, "other settings"),
+                          ("d", {"policy_runs": {PUSH: str(tmp_path / "other")}}, "fingerprints do not match")):
+        bad = im.run_table(tiny_config(tmp_path / name, lt_model, avd_run, columns=("base",), seeds=(6000, 6001),
+                                       stages=("eval",), adopt={f"{PUSH}/base": (str(source),)},
+                                       **{"policy_runs": {PUSH: str(run)}, **kw}), say=lambda s: None)
+        status = bad["rows"][0]["cells"]["base"]
+        assert status["status"] == "failed" and why in status["note"], status
+        assert not list((tmp_path / name).glob("eval/*/*/episodes/*.json"))
+    mod = load_script()
+    for flags, err in ((["--policy-run", PUSH], "use NAME=VALUE"),
+                       (["--policy-run", f"push_nope={run}"], "not a task of the table"),
+                       (["--policy-run", f"{PUSH}={tmp_path / 'none'}"], "no such run folder"),
+                       (["--idql-run", f"{PUSH}={run}", "--idql-run", f"{PUSH}={run}"], "given twice"),
+                       (["--rows", PUSH, "--adopt", f"MS1/swm={source}"], "not an evaluation cell"),
+                       (["--rows", PUSH, "--adopt", f"{PUSH}/base={tmp_path / 'none'}"], "no such evaluation folder")):
+        assert mod.main(["--root", str(tmp_path / "e"), "--model-langtable", str(lt_model), "--dry-run", *flags]) == 2
+        out = capsys.readouterr().err.strip()
+        assert len(out.splitlines()) == 1 and err in out, (flags, out)
+
+
 # (b) --------------------------------------------------------------------------------------------------
 class RecordingValue:
     """A value that records the candidates of every call."""

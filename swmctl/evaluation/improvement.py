@@ -25,7 +25,10 @@ Data: the base policy of a row trains on its task's expert demonstrations, colle
 scene (``ood`` rows in the OOD scene). IDQL trains on the task's expert and noisy-expert
 episodes (its rewards are the task's success). One AVD model per world trains on the expert and
 noisy-expert episodes of that world's in-distribution baseline tasks (``AVD_TASKS``, whatever
-rows are selected), unless a trained AVD run is given.
+rows are selected), unless a trained AVD run is given. Trained base policies and IDQL agents may
+be given too (``policy_runs``, ``idql_runs``: no collect or train cell), and evaluation folders
+run elsewhere with a cell's settings and weights are adopted into it (``adopt``, by fingerprint:
+``runner.adopt_episodes``), so a table can be written from cells made by plain ``swmctl eval``.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ from swmctl.data.manifest import load_manifest
 from swmctl.envs.base import CollectConfig
 from swmctl.errors import SwmctlError
 from swmctl.evaluation.intervals import wilson_interval
-from swmctl.evaluation.runner import EvalConfig, evaluate
+from swmctl.evaluation.runner import EvalConfig, adopt_episodes, evaluate
 from swmctl.policies.config import PolicyTrainConfig
 from swmctl.policies.idql_train import IDQLTrainConfig, train_idql
 from swmctl.policies.train import train_policy
@@ -164,6 +167,13 @@ class TableConfig:
     avd_settings: dict[str, Any] = field(default_factory=dict)
     avd_proposals: int = 16
     avd_runs: dict[str, str] = field(default_factory=dict)  # world -> a trained AVD run (no AVD training)
+    # trained runs to use instead of training them here: base policies by task (``<task>_ood`` for
+    # the OOD scene's), IDQL agents by task
+    policy_runs: dict[str, str] = field(default_factory=dict)
+    idql_runs: dict[str, str] = field(default_factory=dict)
+    # "<row id>/<column>" -> evaluation folders run elsewhere with this cell's settings and weights:
+    # their episodes are copied into the cell's folder instead of being run again (adopt_episodes)
+    adopt: dict[str, tuple[str, ...]] = field(default_factory=dict)
     stages: tuple[str, ...] = STAGES
     workers: int = 2
     videos: int = 0
@@ -246,13 +256,17 @@ class Plan:
         self.rows = select_rows(cfg.rows)
         self.models = {w: str(Path(p).resolve()) for w, p in cfg.models.items() if p}
         self.avd_runs = {w: str(Path(p).resolve()) for w, p in cfg.avd_runs.items() if p}
-        self.given = {*self.models.values(), *self.avd_runs.values()}  # checkpoints not trained here
+        self.policy_runs = given_runs(cfg.policy_runs, "--policy-run", {_slug(t, r.ood) for r in ROWS for t in r.policy_tasks})
+        self.idql_runs = given_runs(cfg.idql_runs, "--idql-run", {r.task for r in ROWS if "idql" in r.columns})
+        # checkpoints not trained here
+        self.given = {*self.models.values(), *self.avd_runs.values(), *self.policy_runs.values(), *self.idql_runs.values()}
         for wanted in (("base", "swm"), ("idql",), ("avd",)):  # the paper's main comparison first
             for row in self.rows:
                 for column in wanted:
                     if column in cfg.columns:
                         self.entries.append(self.entry(row, column))
         self.check_settings()
+        self.adopt = self.check_adopt()
         order = {c: i for i, c in enumerate(COLUMNS)}
         rank = {r.id: i for i, r in enumerate(self.rows)}
         self.entries.sort(key=lambda e: (rank[e.row.id], order[e.column]))
@@ -265,6 +279,23 @@ class Plan:
         for world in {r.world for r in self.rows}:
             get_planner(self.cfg.planner, **planner_settings_for(self.cfg, world))
         check_planner_settings("avd", AVDPlanner, self.cfg.avd_settings)
+
+    def check_adopt(self) -> dict[str, tuple[Path, ...]]:
+        """--adopt's keys name evaluation cells of this plan and its folders exist (one line if not)."""
+        cells = {e.cell: e for e in self.entries if e.cell}
+        out = {}
+        for key, folders in self.cfg.adopt.items():
+            cid = f"eval/{key}"
+            if cid not in cells:
+                known = ", ".join(c.removeprefix("eval/") for c in cells) or "none"
+                raise SwmctlError(f"--adopt {key}: not an evaluation cell of the selected rows and columns "
+                                  f"(ROW/COLUMN: {known})")
+            paths = tuple(Path(f).resolve() for f in folders)
+            missing = [str(p) for p in paths if not p.is_dir()]
+            if missing or not paths:
+                raise SwmctlError(f"--adopt {key}: no such evaluation folder {', '.join(missing) or '(none given)'}")
+            out[cid] = paths
+        return out
 
     def add(self, cell: Cell) -> str:
         cell.key = _jsonable(cell.key)  # as a marker holds it
@@ -305,19 +336,25 @@ class Plan:
                "after": {d: self.cells[d].key for d in deps}}
         return self.add(Cell(cid, "train", what, out, key, work, tuple(deps)))
 
-    def base_policy(self, world: str, task: str, ood: bool) -> str:
+    def base_policy(self, world: str, task: str, ood: bool) -> tuple[str | None, str]:
+        """(the train cell of a task's base policy or None for a given run, the run folder)."""
+        if _slug(task, ood) in self.policy_runs:
+            return None, self.policy_runs[_slug(task, ood)]
         out, tcfg = self.root / "policies" / _slug(task, ood), PolicyTrainConfig.from_dict(self.cfg.policy_train)
         return self.trained(f"train/base/{_slug(task, ood)}", f"base policy of {task}", out,
                             [self.data(world, task, ood, "expert")], tcfg, task,
                             lambda data: train_policy(data, task, out, tcfg, progress=self.cfg.progress),
-                            lambda s: {"best_val_loss": s["best_val_loss"], "episodes": s["episodes"]})
+                            lambda s: {"best_val_loss": s["best_val_loss"], "episodes": s["episodes"]}), str(out)
 
-    def idql(self, world: str, task: str) -> str:
+    def idql(self, world: str, task: str) -> tuple[str | None, str]:
+        """(the train cell of a task's IDQL agent or None for a given run, the run folder)."""
+        if task in self.idql_runs:
+            return None, self.idql_runs[task]
         out, tcfg = self.root / "idql" / task, IDQLTrainConfig.from_dict(self.cfg.idql_train)
         return self.trained(f"train/idql/{task}", f"IDQL agent of {task}", out,
                             [self.data(world, task, False, p) for p in ("expert", "noisy")], tcfg, task,
                             lambda data: train_idql(data, task, out, tcfg, progress=self.cfg.progress),
-                            lambda s: {"transitions": s["transitions"], "successes": s["successes"]})
+                            lambda s: {"transitions": s["transitions"], "successes": s["successes"]}), str(out)
 
     def avd(self, world: str) -> tuple[str | None, str]:
         """(the AVD train cell or None for a given run, the AVD run folder)."""
@@ -350,36 +387,42 @@ class Plan:
             common["done_threshold"] = self.cfg.done_threshold
         if needs_model and row.switches_subgoals:  # only an agent with a world model judges its subgoals
             common["undo_threshold"] = self.cfg.undo_threshold
-        given = [p for p in (common["model"], kw["planner_settings"].get("avd")) if p and p in self.given]
+        named = (common["model"], kw["planner_settings"].get("avd"), kw.get("policy"), *kw.get("subgoal_policies", ()))
+        given = [p for p in named if p and p in self.given]
         after = {"after": {d: self.cells[d].key for d in deps}, "files": {p: _modified(p) for p in given}}
         out = self.root / "eval" / row.id / f"{column}_{_digest([EvalConfig(**common, **kw).identity(), after])}"
         if column == "avd":
             kw["planner_settings"]["strips_dir"] = str(out / "avd_strips")
         ecfg = EvalConfig(**common, **kw)
         ecfg.check()
+        cid = f"eval/{row.id}/{column}"
 
         def work() -> dict[str, Any]:
+            adopted = adopt_episodes(ecfg, out, self.adopt[cid]) if cid in self.adopt else None
             info = evaluate(ecfg, out, workers=self.cfg.workers, videos=self.cfg.videos)
             agg = info["aggregated"]
-            return {k: agg[k] for k in ("episodes", "successes", "pc_success", "ci95", "plan_s_per_chunk",
+            kept = {k: agg[k] for k in ("episodes", "successes", "pc_success", "ci95", "plan_s_per_chunk",
                                         "decide_s_per_chunk", "eval_ep_s",
                                         "first_subgoal_done", "subgoal_switches", "premature_switches", "missed_switches", "subgoal_reverts",
                                         "median_switch_delay_steps", "failures_to_go")
                     if k in agg}
+            if adopted is None:
+                return kept
+            return {**kept, "adopted_episodes": adopted[0], "adopted_wall_s": adopted[1]}
 
         key = {"eval": ecfg.identity(), "seeds": format_seed_spec(list(ecfg.seeds)), **after}
-        cell = self.add(Cell(f"eval/{row.id}/{column}", "eval", f"{COLUMN_TITLES[column]} on {row.id}", out, key,
-                             work, tuple(deps)))
+        cell = self.add(Cell(cid, "eval", f"{COLUMN_TITLES[column]} on {row.id}", out, key, work, tuple(deps)))
         return Entry(row, column, cell)
 
     def agent(self, row: Row, column: str) -> tuple[dict[str, Any], list[str]]:
         """The EvalConfig fields of a column's agent (planner, settings, proposer) and the cells they need."""
         if column == "idql":
-            deps = [self.idql(row.world, row.task)]
-            return {"planner": "idql", "planner_settings": dict(self.cfg.idql_settings),
-                    "policy": str(self.cells[deps[0]].out)}, deps
-        deps = [self.base_policy(row.world, t, row.ood) for t in row.policy_tasks]
-        policies = tuple(str(self.cells[d].out) for d in deps)
+            idql_cell, idql_run = self.idql(row.world, row.task)
+            return ({"planner": "idql", "planner_settings": dict(self.cfg.idql_settings), "policy": idql_run},
+                    [idql_cell] if idql_cell else [])
+        bases = [self.base_policy(row.world, t, row.ood) for t in row.policy_tasks]
+        deps = [c for c, _ in bases if c]
+        policies = tuple(run for _, run in bases)
         # multi-step: the current subgoal's push policy proposes
         kw: dict[str, Any] = {"subgoal_policies": policies} if len(policies) > 1 else {"policy": policies[0]}
         if column == "base":
@@ -393,6 +436,18 @@ class Plan:
             kw.update(planner="avd", proposals=self.cfg.avd_proposals,
                       planner_settings={**self.cfg.avd_settings, "avd": avd_run})
         return kw, deps
+
+
+def given_runs(runs: dict[str, str], flag: str, known: set[str]) -> dict[str, str]:
+    """Trained runs given by task (``flag TASK=RUN``): known tasks, existing folders, absolute paths."""
+    out = {}
+    for task, run in runs.items():
+        if task not in known:
+            raise SwmctlError(f"{flag} {task}=...: not a task of the table (known: {', '.join(sorted(known))})")
+        if not Path(run).is_dir():
+            raise SwmctlError(f"{flag} {task}={run}: no such run folder")
+        out[task] = str(Path(run).resolve())
+    return out
 
 
 def _digest(obj: Any) -> str:
@@ -529,7 +584,9 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
         for t in row.policy_tasks:
             cid = f"train/base/{_slug(t, row.ood)}"
             res = markers.result(plan.cells[cid]) if cid in plan.cells else None
-            policies.append({"task": t, "ood": row.ood, **({"status": "done", **res} if res else
+            given = plan.policy_runs.get(_slug(t, row.ood))
+            policies.append({"task": t, "ood": row.ood, **({"status": "given", "run": given} if given else
+                                                           {"status": "done", **res} if res else
                                                            {"status": "missing"})})
         rows.append({"id": row.id, "group": row.group, "label": row.label, "task": row.task, "world": row.world,
                      "ood": row.ood, "base_policies": policies,
@@ -545,7 +602,9 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
                                                           "ci95": [round(100 * lo, 2), round(100 * hi, 2)],
                                                           "successes": k, "episodes": n}
     states = [cell_state(plan, markers, c)[0] for c in plan.cells]
-    spent = {cid: markers.wall_s(c) for cid, c in plan.cells.items()}  # each marker read once
+    # each marker read once; adopted episodes count with the seconds they took where they ran
+    spent = {cid: markers.wall_s(c) + ((markers.result(c) or {}).get("adopted_wall_s") or 0.0)
+             for cid, c in plan.cells.items()}
     return {
         "seeds": format_seed_spec(list(cfg.seeds)), "episodes_per_cell": len(cfg.seeds), "interval": "wilson 95%",
         "columns": list(cfg.columns), "models": {w: plan.models.get(w) for w in worlds},
@@ -555,10 +614,10 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
                         "done_threshold": cfg.done_threshold, "undo_threshold": cfg.undo_threshold,
                         "settings": {w: vars(get_planner(cfg.planner, **planner_settings_for(cfg, w)))
                                      for w in worlds}},
-        "idql": {"settings": cfg.idql_settings, "train": cfg.idql_train},
+        "idql": {"settings": cfg.idql_settings, "train": cfg.idql_train, "runs": plan.idql_runs},
         "avd": {"settings": cfg.avd_settings, "proposals": cfg.avd_proposals, "runs": plan.avd_runs,
                 "train": cfg.avd_train, "data_tasks": {w: list(AVD_TASKS[w]) for w in worlds}},
-        "base_policy_train": cfg.policy_train, "demos": format_seed_spec(list(cfg.demos)),
+        "base_policy_train": cfg.policy_train, "base_policy_runs": plan.policy_runs, "demos": format_seed_spec(list(cfg.demos)),
         "suboptimal": format_seed_spec(list(cfg.suboptimal)), "eval_max_steps": cfg.eval_max_steps,
         "rows": rows, "averages": averages,
         "cells": {s: states.count(s) for s in ("done", "running", "to do", "failed", "blocked") if s in states},
@@ -586,8 +645,8 @@ def table_markdown(t: dict[str, Any]) -> str:
         lines += [f"## {title}", "", "| task | base policy: steps (min) | " + " | ".join(COLUMN_TITLES[c] for c in cols)
                   + " |", "|---" * (len(cols) + 2) + "|"]
         for r in rows:
-            train = ", ".join(f"{p['steps']} ({p['train_s'] / 60:.1f})" if p["status"] == "done" else "missing"
-                              for p in r["base_policies"])
+            train = ", ".join(f"{p['steps']} ({p['train_s'] / 60:.1f})" if p["status"] == "done" else
+                              "given" if p["status"] == "given" else "missing" for p in r["base_policies"])
             name = r["label"] if r["label"] == r["task"] else f"{r['label']}: {r['task']}"
             lines.append(f"| {name} | {train} | " + " | ".join(entry_text(r["cells"][c]) for c in cols) + " |")
         avg = t["averages"].get(group, {})
@@ -626,6 +685,8 @@ def describe(plan: Plan, markers: Markers | None = None) -> list[str]:
         state, why = cell_state(plan, markers, cid)
         waits = why if why.startswith("stage ") else f"waits for {why}"  # a dependency, or --stages
         note = {"blocked": f"  [{waits}]", "running": f"  [another lane: {why}]"}.get(state, "")
+        if cid in plan.adopt and state != "done":
+            note += f"  [adopts the episodes of {len(plan.adopt[cid])} folder(s)]"
         lines.append(f"{state:8s} {cid:58s} {cell.what}{note}")
     for e in plan.entries:
         if e.cell is None and e.note != "n/a":

@@ -402,6 +402,49 @@ def without_checkpoint_paths(identity: dict[str, Any]) -> dict[str, Any]:
     return d
 
 
+def _adoptable(identity: dict[str, Any]) -> dict[str, Any]:
+    """The settings two evaluations must share for one's episodes to stand for the other's: all
+    but the checkpoint paths (their weights are compared instead) and where AVD strips are saved."""
+    d = without_checkpoint_paths(identity)
+    settings = dict(d.get("planner_settings") or {})
+    settings.pop("strips_dir", None)  # an output folder, not a setting of the agent
+    return {**d, "planner_settings": settings}
+
+
+def adopt_episodes(cfg: EvalConfig, out: Path, sources: list[Path] | tuple[Path, ...]) -> tuple[int, float]:
+    """Copy into ``out`` the finished episodes of ``cfg``'s seeds that evaluations ``sources`` ran
+    with the same settings and the same weights (checked by their fingerprints, so another path to
+    the same checkpoint is fine), so that ``evaluate(cfg, out)`` replays none of them. Seeds that
+    ``out`` already holds are kept; returns how many episodes were copied and the seconds they
+    took where they ran (their records' ``wall_s``). A source with other
+    settings, other weights or no fingerprints stops with one line."""
+    out = Path(out)
+    policies = {"policy": cfg.policy} if cfg.policy else {f"policy_{i}": p for i, p in enumerate(cfg.subgoal_policies)}
+    digests = checkpoint_digests(cfg.model, policies, cfg.planner_settings.get("avd"))
+    named = {**policies, "model": cfg.model, "avd": cfg.planner_settings.get("avd")}
+    unread = sorted(role for role, path in named.items() if path and role not in digests)
+    if unread:  # the paths are not compared: without the weights' fingerprints nothing is checked
+        raise SwmctlError(f"--adopt: cannot read the {', '.join(unread)} checkpoint's weights to compare them")
+    want = _adoptable(json.loads(json.dumps(cfg.identity())))
+    have = set(load_episode_records(out / EPISODES)) if (out / EPISODES).is_dir() else set()
+    picked: dict[int, dict[str, Any]] = {}
+    for src in map(Path, sources):
+        if not (src / CONFIG).is_file():
+            raise SwmctlError(f"--adopt {src}: no evaluation there ({CONFIG} missing)")
+        if _adoptable(read_json(src / CONFIG, "evaluation settings")) != want:
+            raise SwmctlError(f"--adopt {src}: that evaluation ran with other settings than this cell's")
+        recorded = recorded_digests(src)
+        if set(recorded) != set(digests) or any(recorded[k] != v for k, v in digests.items()):
+            raise SwmctlError(f"--adopt {src}: its checkpoints' fingerprints do not match this cell's "
+                              f"(recorded: {', '.join(sorted(recorded)) or 'none'})")
+        for seed, rec in load_episode_records(src / EPISODES).items():
+            if seed in set(cfg.seeds) and seed not in have:
+                picked.setdefault(seed, rec)  # the first folder that has a seed gives it
+    for seed, rec in sorted(picked.items()):
+        write_json_atomic(out / EPISODES / f"seed_{seed}.json", rec)
+    return len(picked), round(sum(r["wall_s"] for r in picked.values()), 2)
+
+
 def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
              on_episode: Callable[[dict[str, Any], int, int], None] | None = None) -> dict[str, Any]:
     """Run (or resume) the evaluation of ``cfg`` into ``out``; returns the eval_info dict."""
