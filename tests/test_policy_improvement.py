@@ -79,6 +79,12 @@ def test_table_resumes_without_redoing_finished_cells(lt_model, avd_run, tmp_pat
         assert cell["episodes"] == 1 and 0 <= cell["pc_success"] <= 100 and len(cell["ci95"]) == 2
     assert cells["swm"]["plan_s_per_chunk"] > 0 and cells["avd"]["plan_s_per_chunk"] > 0
     assert cells["base"]["plan_s_per_chunk"] is None
+    # every other column is paired with the base on the same seeds
+    assert "vs_base" not in cells["base"]
+    for column in ("idql", "avd", "swm"):
+        vs = cells[column]["vs_base"]
+        assert vs["only"] - vs["only_base"] == cells[column]["successes"] - cells["base"]["successes"]
+        assert 0 < vs["p_value"] <= 1
     # the whole time per chunk: at least the planner's; IDQL (no planner) and the base have it too
     assert all(c["decide_s_per_chunk"] > 0 for c in cells.values())
     assert cells["swm"]["decide_s_per_chunk"] >= cells["swm"]["plan_s_per_chunk"]
@@ -315,6 +321,32 @@ def test_cells_run_elsewhere_join_the_table_by_fingerprint_without_replaying(lt_
         assert mod.main(["--root", str(tmp_path / "e"), "--model-langtable", str(lt_model), "--dry-run", *flags]) == 2
         out = capsys.readouterr().err.strip()
         assert len(out.splitlines()) == 1 and err in out, (flags, out)
+
+
+def test_table_pairs_each_column_with_its_base_seed_by_seed(lt_model, avd_run, tmp_path):
+    """A column's cell counts the seeds it alone won and the base alone won (exact McNemar), on the
+    table's seeds only; the group's average pools them."""
+    (tmp_path / "run").mkdir()
+    cfg = tiny_config(tmp_path / "t", lt_model, avd_run, columns=("base", "swm"), seeds=tuple(range(6000, 6010)),
+                      stages=("eval",), policy_runs={PUSH: str(tmp_path / "run")})
+    plan = im.Plan(cfg)
+    markers = im.Markers(plan.root)
+    wins = {"base": {6000, 6001, 6002}, "swm": set(range(6001, 6009)) | {6010}}  # 6010: not a table seed
+    for column, won in wins.items():
+        cell = plan.cells[f"eval/{PUSH}/{column}"]
+        for seed in [*range(6000, 6010), 6010]:
+            rec = {"seed": seed, "success": seed in won, "steps": 4, "plans": 1, "plan_s": 0.1, "wall_s": 1.0}
+            (cell.out / "episodes").mkdir(parents=True, exist_ok=True)
+            (cell.out / "episodes" / f"seed_{seed}.json").write_text(json.dumps(rec))
+        k = len(won & set(cfg.seeds))
+        markers.finish(cell, {"episodes": 10, "successes": k, "pc_success": 10.0 * k, "ci95": [0, 100]}, 1.0)
+    table = im.table_json(plan, markers)
+    swm = table["rows"][0]["cells"]["swm"]
+    assert swm["vs_base"] == {"only": 6, "only_base": 1, "p_value": pytest.approx(0.125)}
+    assert table["averages"]["push"]["swm"]["vs_base"] == swm["vs_base"]
+    assert "vs_base" not in table["rows"][0]["cells"]["base"]
+    md = im.table_markdown(table)
+    assert "8/10; 6 / 1 (p 0.12) |" in md and "SWM 80.0% [" in md and "(6 / 1, p 0.12)" in md
 
 
 # (b) --------------------------------------------------------------------------------------------------

@@ -47,6 +47,7 @@ from swmctl.data.manifest import load_manifest
 from swmctl.envs.base import CollectConfig
 from swmctl.errors import SwmctlError
 from swmctl.evaluation.intervals import wilson_interval
+from swmctl.evaluation.paired import compare_outcomes, load_outcomes, mcnemar_exact
 from swmctl.evaluation.runner import EvalConfig, adopt_episodes, evaluate
 from swmctl.policies.config import PolicyTrainConfig
 from swmctl.policies.idql_train import IDQLTrainConfig, train_idql
@@ -569,7 +570,27 @@ def entry_text(cell: dict[str, Any]) -> str:
     plan_s = "" if plan is None else f", {plan:.2f} s"
     if decide is not None:  # the agent's whole time per chunk, proposals included
         plan_s = f", {decide:.2f} s" if plan is None else f"{plan_s} ({decide:.2f} s in all)"
-    return f"{cell['pc_success']:.0f}% [{lo:.0f}, {hi:.0f}] {cell['successes']}/{cell['episodes']}{plan_s}"
+    paired = cell.get("vs_base")
+    vs = "" if paired is None else f"; {paired['only']} / {paired['only_base']} (p {paired['p_value']:.2g})"
+    return f"{cell['pc_success']:.0f}% [{lo:.0f}, {hi:.0f}] {cell['successes']}/{cell['episodes']}{plan_s}{vs}"
+
+
+def add_paired_with_base(plan: Plan, row: Row, cells: dict[str, dict[str, Any]]) -> None:
+    """Give each finished non-base cell of a row ``vs_base``: the seeds it alone won, those the
+    row's base alone won, and the exact McNemar p-value (both ran the same seeds: paired)."""
+    folder = {e.column: plan.cells[e.cell].out for e in plan.entries if e.row == row and e.cell}
+    if cells.get("base", {}).get("status") != "done":
+        return
+    seeds = set(plan.cfg.seeds)
+
+    def outcomes(column: str) -> dict[int, bool]:
+        return {s: ok for s, ok in load_outcomes(folder[column]).items() if s in seeds}
+
+    base = outcomes("base")
+    for column, cell in cells.items():
+        if column != "base" and cell.get("status") == "done":
+            c = compare_outcomes(outcomes(column), base)
+            cell["vs_base"] = {"only": len(c.only_a), "only_base": len(c.only_b), "p_value": c.p_value}
 
 
 def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
@@ -588,9 +609,10 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
             policies.append({"task": t, "ood": row.ood, **({"status": "given", "run": given} if given else
                                                            {"status": "done", **res} if res else
                                                            {"status": "missing"})})
+        cells = {e.column: entry_json(plan, markers, e) for e in plan.entries if e.row == row}
+        add_paired_with_base(plan, row, cells)
         rows.append({"id": row.id, "group": row.group, "label": row.label, "task": row.task, "world": row.world,
-                     "ood": row.ood, "base_policies": policies,
-                     "cells": {e.column: entry_json(plan, markers, e) for e in plan.entries if e.row == row}})
+                     "ood": row.ood, "base_policies": policies, "cells": cells})
     averages: dict[str, dict[str, dict[str, Any]]] = {}
     for group in GROUPS:
         for column in cfg.columns:
@@ -601,6 +623,10 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
                 averages.setdefault(group, {})[column] = {"pc_success": round(100.0 * k / n, 2),
                                                           "ci95": [round(100 * lo, 2), round(100 * hi, 2)],
                                                           "successes": k, "episodes": n}
+                if all("vs_base" in v for v in vals):  # pooled over the group's rows: the seeds stay paired
+                    only, only_base = (sum(v["vs_base"][k] for v in vals) for k in ("only", "only_base"))
+                    averages[group][column]["vs_base"] = {"only": only, "only_base": only_base,
+                                                          "p_value": mcnemar_exact(only, only_base)}
     states = [cell_state(plan, markers, c)[0] for c in plan.cells]
     # each marker read once; adopted episodes count with the seconds they took where they ran
     spent = {cid: markers.wall_s(c) + ((markers.result(c) or {}).get("adopted_wall_s") or 0.0)
@@ -637,7 +663,9 @@ def table_markdown(t: dict[str, Any]) -> str:
     lines = [f"# Policy improvement: success over {t['episodes_per_cell']} seeds ({t['seeds']}){length}", "",
              "Each cell: success % [95% Wilson interval] successes/episodes, plan seconds per chunk (in brackets: "
              "the agent's whole time per chunk, proposals and completion test included; the base and IDQL, "
-             "which do not plan, show that alone).", ""]
+             "which do not plan, show that alone); after a column other than the base: the seeds it alone won "
+             "/ the row's base alone won on the same seeds (exact McNemar p), pooled over the rows in the "
+             "averages.", ""]
     for group, title in GROUP_TITLES.items():
         rows = [r for r in t["rows"] if r["group"] == group]
         if not rows:
@@ -651,8 +679,10 @@ def table_markdown(t: dict[str, Any]) -> str:
             lines.append(f"| {name} | {train} | " + " | ".join(entry_text(r["cells"][c]) for c in cols) + " |")
         avg = t["averages"].get(group, {})
         if avg:
-            lines += ["", "Average: " + ", ".join(f"{COLUMN_TITLES[c]} {a['pc_success']:.1f}% "
-                                                  f"[{a['ci95'][0]:.0f}, {a['ci95'][1]:.0f}]" for c, a in avg.items())]
+            lines += ["", "Average: " + ", ".join(
+                f"{COLUMN_TITLES[c]} {a['pc_success']:.1f}% [{a['ci95'][0]:.0f}, {a['ci95'][1]:.0f}]"
+                + (f" ({a['vs_base']['only']} / {a['vs_base']['only_base']}, p {a['vs_base']['p_value']:.2g})"
+                   if "vs_base" in a else "") for c, a in avg.items())]
         lines.append("")
     p = t["swm_planner"]
     objective = f", objective {p['objective']}" if p["objective"] != "per subgoal spec" else ""
