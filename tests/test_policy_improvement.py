@@ -291,7 +291,7 @@ def test_cells_run_elsewhere_join_the_table_by_fingerprint_without_replaying(lt_
                       policy_runs={PUSH: str(run)}, adopt={f"{PUSH}/base": (str(source),)})
     plan = im.Plan(cfg)
     assert set(plan.cells) == {f"eval/{PUSH}/base"}  # no collection, no training
-    assert "adopts the episodes of 1 folder(s)" in "\n".join(im.describe(plan))
+    assert "adopts 2 of 2 episodes from 1 folder(s)" in "\n".join(im.describe(plan))
     table = im.run_table(cfg, say=lambda s: None)
     cell = table["rows"][0]["cells"]["base"]
     assert cell["status"] == "done" and cell["adopted_episodes"] == 2

@@ -715,8 +715,11 @@ def describe(plan: Plan, markers: Markers | None = None) -> list[str]:
         state, why = cell_state(plan, markers, cid)
         waits = why if why.startswith("stage ") else f"waits for {why}"  # a dependency, or --stages
         note = {"blocked": f"  [{waits}]", "running": f"  [another lane: {why}]"}.get(state, "")
-        if cid in plan.adopt and state != "done":
-            note += f"  [adopts the episodes of {len(plan.adopt[cid])} folder(s)]"
+        if cid in plan.adopt and state != "done":  # what is left to run is what the folders lack
+            seeds = set(plan.cfg.seeds)
+            have = {int(p.stem.removeprefix("seed_")) for f in plan.adopt[cid] for p in (f / "episodes").glob("seed_*.json")
+                    if p.stem.removeprefix("seed_").isdigit()} & seeds
+            note += f"  [adopts {len(have)} of {len(seeds)} episodes from {len(plan.adopt[cid])} folder(s)]"
         lines.append(f"{state:8s} {cid:58s} {cell.what}{note}")
     for e in plan.entries:
         if e.cell is None and e.note != "n/a":
