@@ -283,7 +283,7 @@ class Plan:
 
     def check_adopt(self) -> dict[str, tuple[Path, ...]]:
         """--adopt's keys name evaluation cells of this plan and its folders exist (one line if not)."""
-        cells = {e.cell: e for e in self.entries if e.cell}
+        cells = {e.cell for e in self.entries if e.cell}
         out = {}
         for key, folders in self.cfg.adopt.items():
             cid = f"eval/{key}"
@@ -628,7 +628,7 @@ def table_json(plan: Plan, markers: Markers) -> dict[str, Any]:
                     averages[group][column]["vs_base"] = {"only": only, "only_base": only_base,
                                                           "p_value": mcnemar_exact(only, only_base)}
     states = [cell_state(plan, markers, c)[0] for c in plan.cells]
-    # each marker read once; adopted episodes count with the seconds they took where they ran
+    # per cell, for the sums below; adopted episodes count with the seconds they took where they ran
     spent = {cid: markers.wall_s(c) + ((markers.result(c) or {}).get("adopted_wall_s") or 0.0)
              for cid, c in plan.cells.items()}
     return {

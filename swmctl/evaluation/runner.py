@@ -402,6 +402,11 @@ def without_checkpoint_paths(identity: dict[str, Any]) -> dict[str, Any]:
     return d
 
 
+def _policy_roles(cfg: EvalConfig) -> dict[str, str]:
+    """The base policies an evaluation names, by the role its fingerprints record them under."""
+    return {"policy": cfg.policy} if cfg.policy else {f"policy_{i}": p for i, p in enumerate(cfg.subgoal_policies)}
+
+
 def _adoptable(identity: dict[str, Any]) -> dict[str, Any]:
     """The settings two evaluations must share for one's episodes to stand for the other's: all
     but the checkpoint paths (their weights are compared instead) and where AVD strips are saved."""
@@ -419,14 +424,15 @@ def adopt_episodes(cfg: EvalConfig, out: Path, sources: list[Path] | tuple[Path,
     took where they ran (their records' ``wall_s``). A source with other
     settings, other weights or no fingerprints stops with one line."""
     out = Path(out)
-    policies = {"policy": cfg.policy} if cfg.policy else {f"policy_{i}": p for i, p in enumerate(cfg.subgoal_policies)}
+    policies = _policy_roles(cfg)
     digests = checkpoint_digests(cfg.model, policies, cfg.planner_settings.get("avd"))
     named = {**policies, "model": cfg.model, "avd": cfg.planner_settings.get("avd")}
     unread = sorted(role for role, path in named.items() if path and role not in digests)
     if unread:  # the paths are not compared: without the weights' fingerprints nothing is checked
         raise SwmctlError(f"--adopt: cannot read the {', '.join(unread)} checkpoint's weights to compare them")
     want = _adoptable(json.loads(json.dumps(cfg.identity())))
-    have = set(load_episode_records(out / EPISODES)) if (out / EPISODES).is_dir() else set()
+    have = set(load_episode_records(out / EPISODES))
+    seeds = set(cfg.seeds)
     picked: dict[int, dict[str, Any]] = {}
     for src in map(Path, sources):
         if not (src / CONFIG).is_file():
@@ -434,11 +440,11 @@ def adopt_episodes(cfg: EvalConfig, out: Path, sources: list[Path] | tuple[Path,
         if _adoptable(read_json(src / CONFIG, "evaluation settings")) != want:
             raise SwmctlError(f"--adopt {src}: that evaluation ran with other settings than this cell's")
         recorded = recorded_digests(src)
-        if set(recorded) != set(digests) or any(recorded[k] != v for k, v in digests.items()):
+        if recorded != digests:
             raise SwmctlError(f"--adopt {src}: its checkpoints' fingerprints do not match this cell's "
                               f"(recorded: {', '.join(sorted(recorded)) or 'none'})")
         for seed, rec in load_episode_records(src / EPISODES).items():
-            if seed in set(cfg.seeds) and seed not in have:
+            if seed in seeds and seed not in have:
                 picked.setdefault(seed, rec)  # the first folder that has a seed gives it
     for seed, rec in sorted(picked.items()):
         write_json_atomic(out / EPISODES / f"seed_{seed}.json", rec)
@@ -454,8 +460,7 @@ def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
         raise SwmctlError(f"--out {out} is a file, not a folder")
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / CONFIG
-    policies = {"policy": cfg.policy} if cfg.policy else {f"policy_{i}": p for i, p in enumerate(cfg.subgoal_policies)}
-    digests = checkpoint_digests(cfg.model, policies, cfg.planner_settings.get("avd"))
+    digests = checkpoint_digests(cfg.model, _policy_roles(cfg), cfg.planner_settings.get("avd"))
     if cfg_path.exists():
         old = read_json(cfg_path, "evaluation settings")
         new = json.loads(json.dumps(cfg.identity()))
