@@ -21,7 +21,7 @@ evaluation from its finished episodes). ``--dry-run`` prints the cells (done / t
 and runs nothing. ROOT/table.md and ROOT/table.json are rewritten after every cell. ``--rows``
 takes groups or row ids (a task name, ``<task>_ood``, MS1..MS4); ``--stages collect,train``
 stops before evaluating, ``--stages eval`` evaluates what is trained and reports the rest as
-missing. Rows and cells: see swmctl/evaluation/improvement.py.
+missing. Rows and cells: see swmctl/evaluation/improvement/ (rows.py, plan.py).
 
 Two cores, two lanes: start the same command twice on the same root (``--workers 1`` each). Each
 lane takes the next cell no other lane holds, waits while the rest hold on the other's work, and

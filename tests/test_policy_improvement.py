@@ -107,7 +107,7 @@ def test_table_resumes_without_redoing_finished_cells(lt_model, avd_run, tmp_pat
         raise AssertionError("a finished cell was run again")
 
     for name in ("collect", "train_policy", "train_idql", "train_avd", "evaluate"):
-        monkeypatch.setattr(im, name, recomputed)
+        monkeypatch.setattr(im.plan, name, recomputed)  # where the cells' work calls them
     again = im.run_table(cfg, say=lambda s: None)
     assert again == table
     assert (root / "table.md").read_text() == md and (root / "table.json").read_text() == js
