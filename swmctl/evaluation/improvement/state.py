@@ -71,7 +71,7 @@ def cell_state(plan: Plan, markers: Markers, cell_id: str) -> tuple[str, str]:
     return "to do", ""
 
 
-# --- the table ------------------------------------------------------------------------------------
+# --- what a blocked cell lacks -------------------------------------------------------------------
 MISSING = {"train/base": "base policy missing", "train/idql": "IDQL agent missing", "train/avd": "AVD model missing",
            "collect": "data missing"}
 
