@@ -10,6 +10,8 @@ from swmctl.evaluation.improvement.config import TableConfig
 from swmctl.evaluation.improvement.plan import Cell, Plan
 from swmctl.evaluation.improvement.state import Markers, cell_state, first_missing
 from swmctl.evaluation.improvement.table import write_table
+from swmctl.evaluation.records import load_episode_records
+from swmctl.evaluation.runner import EPISODES
 from swmctl.utils.lock import FolderBusy, FolderLock
 
 
@@ -22,9 +24,8 @@ def describe(plan: Plan, markers: Markers | None = None) -> list[str]:
         waits = why if why.startswith("stage ") else f"waits for {why}"  # a dependency, or --stages
         note = {"blocked": f"  [{waits}]", "running": f"  [another lane: {why}]"}.get(state, "")
         if cid in plan.adopt and state != "done":  # what is left to run is what the folders lack
-            seeds = set(plan.cfg.seeds)
-            have = {int(p.stem.removeprefix("seed_")) for f in plan.adopt[cid] for p in (f / "episodes").glob("seed_*.json")
-                    if p.stem.removeprefix("seed_").isdigit()} & seeds
+            seeds = set(plan.cfg.seeds)  # the seeds adopt_episodes would read from them
+            have = set().union(*(load_episode_records(f / EPISODES) for f in plan.adopt[cid])) & seeds
             note += f"  [adopts {len(have)} of {len(seeds)} episodes from {len(plan.adopt[cid])} folder(s)]"
         lines.append(f"{state:8s} {cid:58s} {cell.what}{note}")
     for e in plan.entries:
