@@ -419,7 +419,7 @@ def bench_speed(
 def main() -> None:
     """Console entry point."""
     try:
-        app(standalone_mode=False)
+        code = app(standalone_mode=False)
     except SwmctlError as e:
         console.print(f"[red]error:[/red] {escape(str(e))}", highlight=False, soft_wrap=True)
         sys.exit(2)
@@ -437,6 +437,12 @@ def main() -> None:
         console.print(f"[red]error:[/red] {escape(' '.join(e.format_message().split()) + hint)}", highlight=False,
                       soft_wrap=True)
         sys.exit(e.exit_code)
+    # In non-standalone mode typer turns Ctrl-C (and SIGTERM while a worker pool runs) into a
+    # *returned* exit code 130 instead of raising: without this the command would exit 0.
+    if isinstance(code, int) and code != 0:
+        if code == 130:
+            console.print("interrupted")
+        sys.exit(code)
 
 
 if __name__ == "__main__":

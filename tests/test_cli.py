@@ -75,3 +75,19 @@ def test_train_request_routes_to_the_trainer_of_its_kind(monkeypatch, tmp_path):
         with pytest.raises(SwmctlError, match="--init-from applies to --kind swm"):
             run_training(TrainRequest(kind=kind, data=[tmp_path], task="stack_blue_yellow", out=tmp_path / "o",
                                       init_from=tmp_path / "base"))
+
+
+def test_an_interrupted_command_exits_130_not_0(monkeypatch, capsys):
+    """typer (non-standalone) returns 130 on Ctrl-C instead of raising: main() must exit with it."""
+    import swmctl.cli as cli
+    import swmctl.planning.commands as commands
+
+    def interrupted(req):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(commands, "run_eval", interrupted)
+    monkeypatch.setattr(sys, "argv", ["swmctl", "eval", "--task", "push_red_moon_to_blue_cube", "--planner", "none"])
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main()
+    assert exit_info.value.code == 130
+    assert "interrupted" in capsys.readouterr().err

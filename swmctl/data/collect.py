@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import re
-import signal
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -26,6 +24,7 @@ from swmctl.data.manifest import load_manifest
 from swmctl.envs import CollectConfig, get_world
 from swmctl.errors import SwmctlError
 from swmctl.utils.outdirs import check_out_folder
+from swmctl.utils.worker_pool import sigterm_as_interrupt, spawn_pool
 
 _STAGED = re.compile(r"^ep_(\d+)\.hdf5$")
 _SHARD = re.compile(r"^shard_(\d+)\.hdf5$")
@@ -102,8 +101,6 @@ def _proposer(cfg: CollectConfig) -> Any:
 
 
 def _worker_init() -> None:
-    # The parent handles Ctrl-C; workers just get terminated.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "LP_NUM_THREADS"):
         os.environ.setdefault(var, "1")
 
@@ -268,9 +265,10 @@ def collect(
             for job in jobs:
                 finished(_run_one(job))
         else:
-            pool = mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_worker_init)
-            for res in pool.imap_unordered(_run_one, jobs):
-                finished(res)
+            pool = spawn_pool(min(workers, len(jobs)), initializer=_worker_init)
+            with sigterm_as_interrupt():  # `kill` stops the workers too, as Ctrl-C does
+                for res in pool.imap_unordered(_run_one, jobs):
+                    finished(res)
             pool.close()
             pool.join()
             pool = None

@@ -10,8 +10,6 @@ succeeds at any step (the env stops there).
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
-import signal
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -28,6 +26,7 @@ from swmctl.evaluation.records import load_episode_records
 from swmctl.planning.spec import check_done_threshold, check_objective
 from swmctl.utils.io import atomic_path, write_json_atomic
 from swmctl.utils.threads import choose_threads
+from swmctl.utils.worker_pool import sigterm_as_interrupt, spawn_pool
 
 EPISODES = "episodes"
 VIDEOS = "videos"
@@ -298,11 +297,6 @@ def write_video(path: Path, frames: list[np.ndarray], fps: int = 10) -> None:
         imageio.mimwrite(tmp, [np.asarray(f) for f in frames], fps=fps, macro_block_size=1)
 
 
-def _pool_init(cfg_dict: dict[str, Any], threads: int) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
-    _worker_init(cfg_dict, threads)
-
-
 def _worker_init(cfg_dict: dict[str, Any], threads: int) -> None:
     import torch
 
@@ -497,9 +491,10 @@ def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
         else:
             # load everything once here first: a pool whose initializer fails respawns workers forever
             build_agent(cfg)
-            pool = mp.get_context("spawn").Pool(workers, initializer=_pool_init, initargs=(asdict(cfg), threads))
-            for rec in pool.imap_unordered(_worker_run, jobs):
-                finished(rec)
+            pool = spawn_pool(workers, initializer=_worker_init, initargs=(asdict(cfg), threads))
+            with sigterm_as_interrupt():  # `kill` stops the workers too, as Ctrl-C does
+                for rec in pool.imap_unordered(_worker_run, jobs):
+                    finished(rec)
             pool.close()
             pool.join()
             pool = None

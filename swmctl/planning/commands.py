@@ -321,7 +321,17 @@ def run_eval(req: EvalRequest) -> dict[str, Any]:
             bar.update(tid, completed=done, info=f"success {succ['k']}/{succ['n']}  "
                        f"{(time.perf_counter() - t0) / succ['n']:.1f} s/episode")
 
-        info = evaluate(cfg, out, workers=req.workers, videos=req.videos, on_episode=on_episode)
+        try:
+            info = evaluate(cfg, out, workers=req.workers, videos=req.videos, on_episode=on_episode)
+        except KeyboardInterrupt:  # Ctrl-C or `kill`: say what was kept (the CLI then exits 130)
+            from swmctl.evaluation.records import load_episode_records
+            from swmctl.evaluation.runner import EPISODES
+
+            kept = len(set(load_episode_records(out / EPISODES)) & set(seed_list))
+            bar.stop()
+            console.print(f"{kept} of {len(seed_list)} episodes kept in {out}; re-run the same command to resume",
+                          highlight=False, soft_wrap=True)
+            raise
     page = None
     if req.report:
         from swmctl.report import write_report
