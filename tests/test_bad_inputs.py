@@ -467,17 +467,20 @@ def test_two_collects_into_one_folder(tmp_path):
 def test_two_trains_into_one_folder(fx, tmp_path):
     (tmp_path / "c.yaml").write_text(TINY)
     run = tmp_path / "run"
+    # a budget the second's start-up cannot outlast, even on a loaded machine; stopped below
     first = swmctl_proc("train", "--saqa", fx / "saqa", "--out", run, "--config", tmp_path / "c.yaml",
-                        "--max-minutes", "0.4")
+                        "--max-minutes", "10")
     wait_for_lock(run, first)
     second = swmctl_proc("train", "--saqa", fx / "saqa", "--out", run, "--config", tmp_path / "c.yaml",
                          "--max-minutes", "0.4")
     _, err2 = second.communicate(timeout=120)
-    out1, err1 = first.communicate(timeout=300)
+    assert first.poll() is None, "the first train ended before the second asked for the folder"
+    time.sleep(2)  # the first trains on, undisturbed by the refusal
+    first.send_signal(signal.SIGINT)
+    out1, err1 = first.communicate(timeout=120)
     assert second.returncode == 2 and f"is in use by pid {first.pid}" in err2 and len(err2.strip().splitlines()) == 1, err2
-    assert first.returncode == 0 and "trained to step" in out1, err1[-2000:]
-    log = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
-    assert log[-1]["elapsed_s"] >= 0.4 * 60 - 1  # the first run trained its whole budget, undisturbed
+    assert first.returncode == 130 and "interrupted at step" in out1, err1[-2000:]
+    assert (run / "trainer_state.pt").is_file() and not (run / ".swmctl.lock").exists()
 
 
 def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path, capfd):
