@@ -437,11 +437,10 @@ def main() -> None:
         console.print(f"[red]error:[/red] {escape(' '.join(e.format_message().split()) + hint)}", highlight=False,
                       soft_wrap=True)
         sys.exit(e.exit_code)
-    # In non-standalone mode typer turns Ctrl-C (and SIGTERM while a worker pool runs) into a
-    # *returned* exit code 130 instead of raising: without this the command would exit 0.
+    # In non-standalone mode typer returns the code of `typer.Exit(code)` and turns Ctrl-C (and
+    # SIGTERM while a worker pool runs) into a returned 130 instead of raising: without this an
+    # interrupted command would exit 0. The commands say what they kept themselves.
     if isinstance(code, int) and code != 0:
-        if code == 130:
-            console.print("interrupted")
         sys.exit(code)
 
 

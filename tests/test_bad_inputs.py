@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -462,6 +463,26 @@ def test_two_collects_into_one_folder(tmp_path):
 
     assert TrajectoryStore(out).seeds == [0, 1, 2, 3]  # nothing lost, nothing mixed in
     assert not (out / ".swmctl.lock").exists()
+
+
+def test_ctrl_c_of_a_collect_exits_130_and_keeps_its_episodes(tmp_path):
+    out = tmp_path / "c"
+    p = swmctl_proc("collect", "--policy", "play", "--seeds", "0-99", "--max-steps", "30", "--out", out)
+    deadline = time.time() + 120
+    while not list((out / "staging").glob("ep_*.hdf5")):  # an episode finished
+        assert p.poll() is None and time.time() < deadline, p.communicate()[1][-2000:] if p.poll() is not None else "timeout"
+        time.sleep(0.1)
+    p.send_signal(signal.SIGINT)
+    out_text, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err[-2000:]  # it used to exit 0: typer returns the code, main() dropped it
+    said = " ".join(out_text.split())  # rich wraps long lines
+    assert re.search(r"interrupted: [1-9]\d* new episodes kept in .* re-run the same command to resume", said), said
+    assert not (out / ".swmctl.lock").exists()
+    again = swmctl_proc("collect", "--policy", "play", "--seeds", "0-1", "--max-steps", "30", "--out", out)
+    out2, err2 = again.communicate(timeout=300)
+    assert again.returncode == 0, err2[-2000:]
+    kept = re.search(r"\((\d+) already there\)", out2)
+    assert kept and int(kept.group(1)) >= 1, out2  # what the interrupted run kept is resumed, not redone
 
 
 def test_two_trains_into_one_folder(fx, tmp_path):

@@ -77,7 +77,7 @@ def test_train_request_routes_to_the_trainer_of_its_kind(monkeypatch, tmp_path):
                                       init_from=tmp_path / "base"))
 
 
-def test_an_interrupted_command_exits_130_not_0(monkeypatch, capsys):
+def test_an_interrupted_command_exits_130_not_0(monkeypatch):
     """typer (non-standalone) returns 130 on Ctrl-C instead of raising: main() must exit with it."""
     import swmctl.cli as cli
     import swmctl.planning.commands as commands
@@ -90,4 +90,3 @@ def test_an_interrupted_command_exits_130_not_0(monkeypatch, capsys):
     with pytest.raises(SystemExit) as exit_info:
         cli.main()
     assert exit_info.value.code == 130
-    assert "interrupted" in capsys.readouterr().err

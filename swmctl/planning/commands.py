@@ -329,7 +329,7 @@ def run_eval(req: EvalRequest) -> dict[str, Any]:
 
             kept = len(set(load_episode_records(out / EPISODES)) & set(seed_list))
             bar.stop()
-            console.print(f"{kept} of {len(seed_list)} episodes kept in {out}; re-run the same command to resume",
+            console.print(f"interrupted: {kept} of {len(seed_list)} episodes kept in {out}; re-run the same command to resume",
                           highlight=False, soft_wrap=True)
             raise
     page = None
