@@ -11,12 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from swmctl.utils.worker_pool import sigterm_as_interrupt
+from swmctl.utils.signals import sigterm_as_interrupt
 
 PARENT = textwrap.dedent("""
     import os, sys, time
     from pathlib import Path
-    from swmctl.utils.worker_pool import sigterm_as_interrupt, spawn_pool
+    from swmctl.utils.worker_pool import worker_pool
 
     def note_pid(folder):
         Path(folder, f"worker_{os.getpid()}").touch()
@@ -27,20 +27,12 @@ PARENT = textwrap.dedent("""
 
     if __name__ == "__main__":
         folder = sys.argv[1]
-        pool = spawn_pool(2, initializer=note_pid, initargs=(folder,))
         try:
-            with sigterm_as_interrupt():
+            with worker_pool(2, initializer=note_pid, initargs=(folder,)) as pool:
                 for s in pool.imap_unordered(nap, [60.0] * 4):
                     print("finished", s, flush=True)
-            pool.close()
-            pool.join()
-            pool = None
         except KeyboardInterrupt:
             print("interrupted", flush=True)
-        finally:
-            if pool is not None:
-                pool.terminate()
-                pool.join()
 """)
 
 

@@ -24,7 +24,7 @@ from swmctl.data.manifest import load_manifest
 from swmctl.envs import CollectConfig, get_world
 from swmctl.errors import SwmctlError
 from swmctl.utils.outdirs import check_out_folder
-from swmctl.utils.worker_pool import sigterm_as_interrupt, spawn_pool
+from swmctl.utils.worker_pool import worker_pool
 
 _STAGED = re.compile(r"^ep_(\d+)\.hdf5$")
 _SHARD = re.compile(r"^shard_(\d+)\.hdf5$")
@@ -259,25 +259,16 @@ def collect(
             on_episode(res, report)
 
     jobs = [(cfg.to_dict(), s, str(out)) for s in todo]
-    pool = None
     try:
         if workers == 1 or len(jobs) <= 1:
             for job in jobs:
                 finished(_run_one(job))
         else:
-            pool = spawn_pool(min(workers, len(jobs)), initializer=_worker_init)
-            with sigterm_as_interrupt():  # `kill` stops the workers too, as Ctrl-C does
+            with worker_pool(min(workers, len(jobs)), initializer=_worker_init) as pool:
                 for res in pool.imap_unordered(_run_one, jobs):
                     finished(res)
-            pool.close()
-            pool.join()
-            pool = None
     except KeyboardInterrupt:
         report.interrupted = True
-    finally:
-        if pool is not None:
-            pool.terminate()
-            pool.join()
     # Pack what is left so a finished run leaves no staging files. After an interrupt the
     # staged episodes are kept as they are; the next run packs them.
     if not report.interrupted:

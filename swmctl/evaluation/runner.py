@@ -26,7 +26,7 @@ from swmctl.evaluation.records import load_episode_records
 from swmctl.planning.spec import check_done_threshold, check_objective
 from swmctl.utils.io import atomic_path, write_json_atomic
 from swmctl.utils.threads import choose_threads
-from swmctl.utils.worker_pool import sigterm_as_interrupt, spawn_pool
+from swmctl.utils.worker_pool import worker_pool
 
 EPISODES = "episodes"
 VIDEOS = "videos"
@@ -482,26 +482,16 @@ def evaluate(cfg: EvalConfig, out: Path, workers: int = 1, videos: int = 0,
     # never more threads than asked for (OMP_NUM_THREADS): two torch thread pools fighting over
     # the same cores run many times slower than one thread each
     threads = choose_threads(workers=workers)
-    pool = None
-    try:
-        if workers == 1:
-            _worker_init(asdict(cfg), threads)
-            for job in jobs:
-                finished(_worker_run(job))
-        else:
-            # load everything once here first: a pool whose initializer fails respawns workers forever
-            build_agent(cfg)
-            pool = spawn_pool(workers, initializer=_worker_init, initargs=(asdict(cfg), threads))
-            with sigterm_as_interrupt():  # `kill` stops the workers too, as Ctrl-C does
-                for rec in pool.imap_unordered(_worker_run, jobs):
-                    finished(rec)
-            pool.close()
-            pool.join()
-            pool = None
-    finally:
-        if pool is not None:
-            pool.terminate()
-            pool.join()
+    if workers == 1:
+        _worker_init(asdict(cfg), threads)
+        for job in jobs:
+            finished(_worker_run(job))
+    else:
+        # load everything once here first: a pool whose initializer fails respawns workers forever
+        build_agent(cfg)
+        with worker_pool(workers, initializer=_worker_init, initargs=(asdict(cfg), threads)) as pool:
+            for rec in pool.imap_unordered(_worker_run, jobs):
+                finished(rec)
     info = summarize(cfg, list(done.values()), time.perf_counter() - t0)
     write_json_atomic(out / INFO, info)
     return info

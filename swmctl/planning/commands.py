@@ -229,7 +229,8 @@ def run_eval(req: EvalRequest) -> dict[str, Any]:
     # the inputs that get resolved below (defaults, shipped checkpoints); the rest are read from req
     model, policy, planner = req.model, req.policy, req.planner
     proposals, objective, out = req.proposals, req.objective, req.out
-    from swmctl.evaluation.runner import EvalConfig, evaluate
+    from swmctl.evaluation.records import load_episode_records
+    from swmctl.evaluation.runner import EPISODES, EvalConfig, evaluate
     from swmctl.model.commands import resolve_checkpoint
     from swmctl.utils.seeds import parse_seed_spec
 
@@ -324,9 +325,6 @@ def run_eval(req: EvalRequest) -> dict[str, Any]:
         try:
             info = evaluate(cfg, out, workers=req.workers, videos=req.videos, on_episode=on_episode)
         except KeyboardInterrupt:  # Ctrl-C or `kill`: say what was kept (the CLI then exits 130)
-            from swmctl.evaluation.records import load_episode_records
-            from swmctl.evaluation.runner import EPISODES
-
             kept = len(set(load_episode_records(out / EPISODES)) & set(seed_list))
             bar.stop()
             console.print(f"interrupted: {kept} of {len(seed_list)} episodes kept in {out}; re-run the same command to resume",

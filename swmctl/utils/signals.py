@@ -1,4 +1,5 @@
-"""Graceful stops of long loops (training): Ctrl-C / SIGTERM ask the loop to stop after its step."""
+"""Signals in long work: graceful stops of training loops (Ctrl-C / SIGTERM ask the loop to stop
+after its step), and SIGTERM as Ctrl-C while a worker pool runs."""
 
 from __future__ import annotations
 
@@ -29,3 +30,21 @@ def stop_requests() -> Iterator[Callable[[], bool]]:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """While active, SIGTERM raises KeyboardInterrupt in the main thread (as Ctrl-C does), so
+    ``finally`` blocks run. Outside the main thread signals cannot be caught: no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

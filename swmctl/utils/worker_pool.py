@@ -3,13 +3,13 @@
 ``collect`` and ``eval`` run episodes in spawned worker processes. Two ways of stopping the
 parent used to leave its workers running, each finishing (minutes of) an episode nobody would
 read: ``kill`` (SIGTERM), whose default action ends the parent without running its ``finally``
-blocks, and ``kill -9``, which nothing in the parent can catch. Hence:
+blocks, and ``kill -9``, which nothing in the parent can catch. Hence ``worker_pool``:
 
-- ``spawn_pool`` starts workers that ignore Ctrl-C (the parent handles it and terminates them)
-  and that watch their parent: a daemon thread waits on the parent's sentinel and ends the
-  worker the moment the parent is gone, however it died.
-- ``sigterm_as_interrupt`` makes SIGTERM act like Ctrl-C while a pool runs, so the parent's
-  ``finally`` terminates the pool and keeps what finished, as after Ctrl-C.
+- its workers ignore Ctrl-C (the parent handles it and terminates them) and watch their parent:
+  a daemon thread waits on the parent's sentinel and ends the worker the moment the parent is
+  gone, however it died;
+- while it is open, SIGTERM acts like Ctrl-C in the parent (``sigterm_as_interrupt``), and any
+  exception terminates the workers, so what finished is kept and nothing runs on.
 """
 
 from __future__ import annotations
@@ -23,14 +23,28 @@ import threading
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator
 
+from swmctl.utils.signals import sigterm_as_interrupt
+
 PARENT_GONE_EXIT = 3  # a worker's exit status when it ended itself because its parent died
 
 
-def spawn_pool(processes: int, initializer: Callable[..., None] | None = None,
-               initargs: tuple[Any, ...] = ()) -> multiprocessing.pool.Pool:
+@contextmanager
+def worker_pool(processes: int, initializer: Callable[..., None] | None = None,
+                initargs: tuple[Any, ...] = ()) -> Iterator[multiprocessing.pool.Pool]:
     """A ``spawn`` pool of ``processes`` workers that ignore SIGINT and end with their parent;
-    ``initializer(*initargs)`` runs in each worker after that (module-level, picklable)."""
-    return mp.get_context("spawn").Pool(processes, initializer=_init_worker, initargs=(initializer, initargs))
+    ``initializer(*initargs)`` runs in each worker after that (module-level, picklable). On
+    leaving, the pool is closed and joined; on any exception (Ctrl-C, or SIGTERM, which raises
+    KeyboardInterrupt meanwhile) it is terminated first and the exception goes on."""
+    pool = mp.get_context("spawn").Pool(processes, initializer=_init_worker, initargs=(initializer, initargs))
+    try:
+        with sigterm_as_interrupt():  # `kill` stops the workers too, as Ctrl-C does
+            yield pool
+    except BaseException:
+        pool.terminate()
+        pool.join()
+        raise
+    pool.close()
+    pool.join()
 
 
 def _init_worker(initializer: Callable[..., None] | None, initargs: tuple[Any, ...]) -> None:
@@ -54,21 +68,3 @@ def watch_parent() -> bool:
 
     threading.Thread(target=wait_then_exit, name="swmctl-watch-parent", daemon=True).start()
     return True
-
-
-@contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """While active, SIGTERM raises KeyboardInterrupt in the main thread (as Ctrl-C does), so
-    ``finally`` blocks run. Outside the main thread signals cannot be caught: no-op."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def interrupt(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
