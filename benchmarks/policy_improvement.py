@@ -6,8 +6,9 @@ table, for LangTable push (and its OOD block set, and the multi-step tasks) and 
         --root runs/table [--rows push,ood,multistep,stack,stack_ood] [--columns base,idql,avd,swm] \
         [--seeds 6000-6049] [--workers 2] [--planner gradient|mppi] [--proposals N] [--set k=v] [--dry-run]
 
-``shipped`` in place of a run folder (``--model-ogbench shipped``, ``--avd-ogbench shipped``)
-takes the checkpoint packaged in swmctl/pretrained/.
+``shipped`` in place of a run folder (``--model-ogbench shipped``, ``--avd-ogbench shipped``,
+``--policy-run TASK=shipped``) takes the checkpoint packaged in swmctl/pretrained/; a bare
+``--policy-run shipped`` takes every shipped base policy whose task is a row of the table.
 
 Cells made elsewhere join the table: ``--policy-run TASK=RUN`` and ``--idql-run TASK=RUN`` use
 trained runs instead of collecting and training, and ``--adopt ROW/COLUMN=DIR[,DIR]`` copies the
@@ -82,7 +83,8 @@ def parser() -> argparse.ArgumentParser:
         help="a trained LangTable AVD run, or 'shipped' for the packaged one (skips AVD training)")
     add("--avd-ogbench", default=None, help="a trained OGBench AVD run, or 'shipped' (skips AVD training)")
     add("--policy-run", action="append", default=[], metavar="TASK=RUN",
-        help="a trained base policy for TASK (TASK_ood for the OOD scene's) instead of collecting and training one")
+        help="a trained base policy for TASK (TASK_ood for the OOD scene's) instead of collecting and training one; "
+             "TASK=shipped for the packaged one, a bare 'shipped' for every packaged base of the table's tasks")
     add("--idql-run", action="append", default=[], metavar="TASK=RUN", help="a trained IDQL agent for TASK")
     add("--adopt", action="append", default=[], metavar="ROW/COLUMN=DIR[,DIR...]",
         help="evaluation folders run elsewhere (swmctl eval) with this cell's settings and weights: their "
@@ -131,6 +133,27 @@ def shipped_or_path(value: str | None, world: str, kind: str) -> str | None:
     return str(path)
 
 
+def policy_runs(values: Sequence[str]) -> dict[str, str]:
+    """--policy-run's values: TASK=RUN, TASK=shipped (the packaged base of TASK), and a bare
+    'shipped' (every packaged base whose task is one of the table's; explicit ones win)."""
+    from swmctl import pretrained
+    from swmctl.evaluation.improvement.rows import ROWS
+
+    out = named_values([v for v in values if v.strip() != SHIPPED], "--policy-run")
+    for task, run in out.items():
+        if run == SHIPPED:
+            path = pretrained.policy_path(task)
+            if path is None:
+                raise SwmctlError(f"--policy-run {task}=shipped: no base policy is shipped for {task}; pass a run folder")
+            out[task] = str(path)
+    if any(v.strip() == SHIPPED for v in values):
+        tasks = {t for r in ROWS if not r.ood for t in r.policy_tasks}
+        for s in pretrained.shipped():
+            if s.kind == "base policy" and s.task in tasks:
+                out.setdefault(s.task, str(s.path))
+    return out
+
+
 def named_values(values: Sequence[str], flag: str) -> dict[str, str]:
     """['A=x', 'B=y'] -> {'A': 'x', 'B': 'y'} (one line for a value without '=' or a name given twice)."""
     out: dict[str, str] = {}
@@ -164,7 +187,7 @@ def config_from_args(args: argparse.Namespace) -> TableConfig:
         idql_settings=parse_settings(args.idql_set), avd_settings=parse_settings(args.avd_set),
         avd_proposals=args.avd_proposals,
         avd_runs={w: given["avd", w] for w in ("langtable", "ogbench") if given["avd", w]},
-        policy_runs=named_values(args.policy_run, "--policy-run"), idql_runs=named_values(args.idql_run, "--idql-run"),
+        policy_runs=policy_runs(args.policy_run), idql_runs=named_values(args.idql_run, "--idql-run"),
         adopt={k: parse_list(v) for k, v in named_values(args.adopt, "--adopt").items()},
         workers=args.workers, videos=args.videos, progress=not args.no_progress)
 
