@@ -202,6 +202,8 @@ swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_t
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy_swm
 swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy
+swmctl eval --task stack_blue_green --policy og_policy_stack_blue_green --planner none \
+    --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy_stack_blue_green
 
 SHIP="python $HERE/ship_checkpoint.py"
 $SHIP lt_swm_ft7/best swm_langtable --eval-only lt_swm_ft7_eval.json --eval-only lt_swm_ft7_eval_ood.json \
@@ -216,6 +218,8 @@ $SHIP lt_policy_push_red_moon_to_blue_cube/best policy_push_red_moon_to_blue_cub
     --note "data: 1,800 expert demonstrations (seeds 0-1799); training: scripts/defaults/policy_langtable.yaml, 45 minutes"
 $SHIP og_policy_stack_blue_yellow/best policy_stack_blue_yellow --eval eval_og_policy \
     --note "data: 300 expert demonstrations (seeds 0-299); training: scripts/defaults/policy_ogbench.yaml, 12,000 steps (83 minutes on one thread beside two other jobs)"
+$SHIP og_policy_stack_blue_green/best policy_stack_blue_green --eval eval_og_policy_stack_blue_green \
+    --note "data: 300 expert demonstrations (seeds 0-299); training: scripts/defaults/policy_ogbench.yaml, 12,000 steps"
 $SHIP lt_avd/last avd_langtable \
     --note "data: 1,800 expert push_red_moon_to_green_star demonstrations (seeds 0-1799), 60 play episodes and the expert push branches' trunks (seeds 0-39); training: scripts/defaults/avd_langtable.yaml, 4,030 steps"
 $SHIP og_avd/last avd_ogbench \
