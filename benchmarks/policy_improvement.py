@@ -147,10 +147,10 @@ def policy_runs(values: Sequence[str]) -> dict[str, str]:
                 raise SwmctlError(f"--policy-run {task}=shipped: no base policy is shipped for {task}; pass a run folder")
             out[task] = str(path)
     if any(v.strip() == SHIPPED for v in values):
-        tasks = {t for r in ROWS if not r.ood for t in r.policy_tasks}
-        for s in pretrained.shipped():
-            if s.kind == "base policy" and s.task in tasks:
-                out.setdefault(s.task, str(s.path))
+        for task in sorted({t for r in ROWS if not r.ood for t in r.policy_tasks} - set(out)):
+            path = pretrained.policy_path(task)
+            if path is not None:
+                out[task] = str(path)
     return out
 
 
