@@ -16,6 +16,11 @@ episodes of ``swmctl eval`` folders into that cell (only if they ran with the ce
 the same weights, checked by fingerprint), so ``--stages eval`` writes the table without
 replaying them. ``--dry-run`` names each cell's ROW/COLUMN.
 
+One long evaluation cell on two lanes (AVD: ~1.9 s per chunk): ``--part ROW/COLUMN=DIR --seeds
+6000-6024`` runs only that cell's agent and settings on those seeds into DIR, the other lane the
+other seeds into its own DIR; then ``--stages eval --adopt ROW/COLUMN=DIR1,DIR2`` (the whole
+``--seeds``) adopts both and writes the table.
+
 Every stage is a cell with a done-marker under ROOT/cells: re-running skips finished cells and
 resumes the unfinished one (collect skips finished episodes, training resumes from last/, the
 evaluation from its finished episodes). ``--dry-run`` prints the cells (done / to do / blocked)
@@ -38,8 +43,8 @@ from typing import Any, Sequence
 
 from swmctl.errors import SwmctlError
 from swmctl.evaluation.improvement import COLUMNS, GROUPS, STAGES, Markers, Plan, TableConfig, describe, parse_list
-from swmctl.evaluation.improvement import run_table, table_markdown
-from swmctl.utils.seeds import parse_seed_spec
+from swmctl.evaluation.improvement import run_part, run_table, table_markdown
+from swmctl.utils.seeds import format_seed_spec, parse_seed_spec
 
 
 def parser() -> argparse.ArgumentParser:
@@ -89,6 +94,9 @@ def parser() -> argparse.ArgumentParser:
     add("--adopt", action="append", default=[], metavar="ROW/COLUMN=DIR[,DIR...]",
         help="evaluation folders run elsewhere (swmctl eval) with this cell's settings and weights: their "
              "episodes are copied in, not run again; a folder with other settings or weights is refused")
+    add("--part", default=None, metavar="ROW/COLUMN=DIR",
+        help="run only this evaluation cell's agent on --seeds into DIR (a lane's share of a long cell, "
+             "for --adopt later); its policies must be trained")
     add("--workers", type=int, default=2)
     add("--videos", type=int, default=1, help="videos per evaluation cell")
     add("--dry-run", action="store_true", help="print the cells (done / to do) and run nothing")
@@ -192,6 +200,16 @@ def config_from_args(args: argparse.Namespace) -> TableConfig:
         workers=args.workers, videos=args.videos, progress=not args.no_progress)
 
 
+def part(cfg: TableConfig, value: str) -> int:
+    """--part ROW/COLUMN=DIR: that cell's evaluation on cfg.seeds into DIR, and how to adopt it."""
+    (row_column, folder), = named_values([value], "--part").items()
+    info = run_part(cfg, row_column, Path(folder))
+    agg = info["aggregated"]
+    print(f"{row_column} on seeds {format_seed_spec(list(cfg.seeds))}: {agg['successes']}/{agg['episodes']} into {folder}")
+    print(f"adopt with: --stages eval --adopt {row_column}={folder},<the other parts> (and the table's whole --seeds)")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
@@ -203,6 +221,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"plan for {plan.root} ({len(plan.cells)} cells):")
             print("\n".join(describe(plan, Markers(plan.root))))
             return 0
+        if args.part:
+            return part(cfg, args.part)
         table = run_table(cfg, poll_s=args.poll)
     except SwmctlError as e:
         print(f"error: {e}", file=sys.stderr)

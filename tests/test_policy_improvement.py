@@ -16,6 +16,7 @@ from test_policy_diffusion import TINY_RUN, tiny_policy
 from swmctl.avd.config import AVDConfig
 from swmctl.avd.model import AVDModel
 from swmctl.evaluation import EvalConfig, evaluate
+from swmctl.errors import SwmctlError
 from swmctl.evaluation import improvement as im
 from swmctl.model.actions import ActionStats
 from swmctl.model.swm import SemanticWorldModel
@@ -347,6 +348,41 @@ def test_cells_run_elsewhere_join_the_table_by_fingerprint_without_replaying(lt_
         assert len(out.splitlines()) == 1 and err in out, (flags, out)
 
 
+def test_two_parts_of_one_avd_cell_are_adopted_whole_without_replaying(lt_model, avd_run, tmp_path, monkeypatch, capsys):
+    """--part runs one evaluation cell's agent on a share of the seeds into its own folder (the AVD
+    strips beside it); adopting both parts fills the cell with nothing run again. A cell whose
+    policy is not trained, or no such cell, is one line."""
+    from swmctl.evaluation import runner
+
+    mod = load_script()
+    root, seeds = tmp_path / "t", (6000, 6001)
+    with pytest.raises(SwmctlError, match="is not done"):  # nothing collected or trained yet
+        im.run_part(tiny_config(root, lt_model, avd_run, columns=("avd",), seeds=(6000,)), f"{PUSH}/avd", tmp_path / "p0")
+    im.run_table(tiny_config(root, lt_model, avd_run, columns=("avd",), seeds=seeds, stages=("collect", "train")),
+                 say=lambda s: None)
+    parts = [tmp_path / "pA", tmp_path / "pB"]
+    for seed, folder in zip(seeds, parts):
+        info = im.run_part(tiny_config(root, lt_model, avd_run, columns=("avd",), seeds=(seed,)), f"{PUSH}/avd", folder)
+        assert info["aggregated"]["episodes"] == 1
+        assert [p.name for p in (folder / "episodes").glob("seed_*.json")] == [f"seed_{seed}.json"]
+        assert list((folder / "avd_strips").iterdir())  # the part's strips, not the cell's folder
+
+    def replayed(*a, **k):
+        raise AssertionError("a part's episode was run again")
+
+    monkeypatch.setattr(runner, "_worker_run", replayed)
+    table = im.run_table(tiny_config(root, lt_model, avd_run, columns=("avd",), seeds=seeds, stages=("eval",),
+                                     adopt={f"{PUSH}/avd": tuple(map(str, parts))}), say=lambda s: None)
+    cell = table["rows"][0]["cells"]["avd"]
+    assert cell["status"] == "done" and cell["adopted_episodes"] == 2 and cell["episodes"] == 2, cell
+    for flags, err in ((["--part", f"{PUSH}/base={tmp_path / 'x'}"], "not an evaluation cell"),
+                       (["--part", f"{PUSH}/avd"], "use NAME=VALUE")):
+        assert mod.main(["--root", str(root), "--model-langtable", str(lt_model), "--rows", PUSH,
+                         "--columns", "avd", *flags]) == 2
+        out = capsys.readouterr().err.strip()
+        assert len(out.splitlines()) == 1 and err in out, (flags, out)
+
+
 def test_table_pairs_each_column_with_its_base_seed_by_seed(lt_model, avd_run, tmp_path):
     """A column's cell counts the seeds it alone won and the base alone won (exact McNemar), on the
     table's seeds only; the group's average pools them."""
@@ -541,8 +577,6 @@ def test_subgoal_summary_follows_the_subgoal_each_switch_left_when_the_agent_goe
 
 
 def test_undo_threshold_is_checked_and_kept_out_of_old_identities(tmp_path):
-    from swmctl.errors import SwmctlError
-
     base = dict(world="ogbench", task="stack_blue_yellow", seeds=(6000,), model="m", planner="mppi")
     assert "undo_threshold" not in EvalConfig(**base).identity()  # old evaluations still resume
     assert EvalConfig(**base, undo_threshold=0.1).identity()["undo_threshold"] == 0.1

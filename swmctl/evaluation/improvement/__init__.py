@@ -41,11 +41,11 @@ from swmctl.evaluation.improvement.config import TableConfig, parse_list, planne
 from swmctl.evaluation.improvement.plan import Cell, Entry, Plan, given_runs, task_slug
 from swmctl.evaluation.improvement.rows import (AVD_TASKS, COLUMN_TITLES, COLUMNS, GROUP_TITLES, GROUPS, MULTISTEP, PUSH,
                                                 PUSH_OOD, ROWS, STACK, STACK_OOD, STAGES, Row, select_rows)
-from swmctl.evaluation.improvement.run import describe, run_table
+from swmctl.evaluation.improvement.run import describe, run_part, run_table
 from swmctl.evaluation.improvement.state import Markers, cell_state
 from swmctl.evaluation.improvement.table import entry_text, table_json, table_markdown, write_table
 
 __all__ = ["AVD_TASKS", "COLUMN_TITLES", "COLUMNS", "GROUP_TITLES", "GROUPS", "MULTISTEP", "PUSH", "PUSH_OOD", "ROWS",
            "STACK", "STACK_OOD", "STAGES", "Cell", "Entry", "Markers", "Plan", "Row", "TableConfig", "cell_state",
-           "describe", "entry_text", "given_runs", "parse_list", "planner_settings_for", "run_table", "select_rows",
+           "describe", "entry_text", "given_runs", "parse_list", "planner_settings_for", "run_part", "run_table", "select_rows",
            "table_json", "table_markdown", "task_slug", "write_table"]

@@ -35,6 +35,7 @@ class Cell:
     key: dict[str, Any]
     work: Callable[[], dict[str, Any]]
     deps: tuple[str, ...] = ()
+    eval_config: EvalConfig | None = None  # an evaluation cell's settings and seeds (for a part run elsewhere)
 
 
 @dataclass
@@ -221,7 +222,7 @@ class Plan:
             return {**kept, "adopted_episodes": adopted[0], "adopted_wall_s": adopted[1]}
 
         key = {"eval": ecfg.identity(), "seeds": format_seed_spec(list(ecfg.seeds)), **after}
-        cell = self.add(Cell(cid, "eval", f"{COLUMN_TITLES[column]} on {row.id}", out, key, work, tuple(deps)))
+        cell = self.add(Cell(cid, "eval", f"{COLUMN_TITLES[column]} on {row.id}", out, key, work, tuple(deps), ecfg))
         return Entry(row, column, cell)
 
     def agent(self, row: Row, column: str) -> tuple[dict[str, Any], list[str]]:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from pathlib import Path
 from typing import Any, Callable
 
 from swmctl.errors import SwmctlError
@@ -11,7 +13,7 @@ from swmctl.evaluation.improvement.plan import Cell, Plan
 from swmctl.evaluation.improvement.state import Markers, cell_state, first_missing
 from swmctl.evaluation.improvement.table import write_table
 from swmctl.evaluation.records import load_episode_records
-from swmctl.evaluation.runner import EPISODES
+from swmctl.evaluation.runner import EPISODES, evaluate
 from swmctl.utils.lock import FolderBusy, FolderLock
 
 
@@ -106,3 +108,31 @@ def _run_cell(cell: Cell, markers: Markers, say: Callable[[str], None]) -> None:
         raise
     else:
         markers.finish(cell, result, spent + time.perf_counter() - t0)  # while still locked: no lane redoes it
+
+
+def run_part(cfg: TableConfig, row_column: str, out: Path) -> dict[str, Any]:
+    """Run one evaluation cell's agent and settings on ``cfg.seeds`` into ``out`` (not the cell's
+    folder), so that two lanes can split one long cell by seeds; ``--adopt ROW/COLUMN=OUT,...``
+    with the table's whole seeds then copies the parts in. Needs the cell's policies trained (one
+    line otherwise); resumes ``out``'s finished episodes; returns its eval_info."""
+    plan = Plan(cfg)
+    cid = f"eval/{row_column}"
+    cell = plan.cells.get(cid)
+    if cell is None or cell.eval_config is None:
+        known = ", ".join(c.removeprefix("eval/") for c, v in plan.cells.items() if v.eval_config) or "none"
+        raise SwmctlError(f"--part {row_column}: not an evaluation cell of the selected rows and columns "
+                          f"(ROW/COLUMN: {known})")
+    markers = Markers(plan.root)
+    for dep in cell.deps:
+        if cell_state(plan, markers, dep)[0] != "done":
+            raise SwmctlError(f"--part {row_column}: {dep} is not done; run the table's collect and train stages first")
+    ecfg = cell.eval_config
+    if "strips_dir" in ecfg.planner_settings:  # the predicted-frame strips of the part go with its episodes
+        ecfg = dataclasses.replace(ecfg, planner_settings={**ecfg.planner_settings,
+                                                           "strips_dir": str(Path(out).resolve() / "avd_strips")})
+    Path(out).mkdir(parents=True, exist_ok=True)
+    lock = FolderLock(Path(out)).acquire()  # FolderBusy (one line) if another part runs into it
+    try:
+        return evaluate(ecfg, Path(out), workers=cfg.workers, videos=cfg.videos)
+    finally:
+        lock.release()
