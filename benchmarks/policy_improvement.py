@@ -16,7 +16,7 @@ episodes of ``swmctl eval`` folders into that cell (only if they ran with the ce
 the same weights, checked by fingerprint), so ``--stages eval`` writes the table without
 replaying them. ``--dry-run`` names each cell's ROW/COLUMN.
 
-One long evaluation cell on two lanes (AVD: ~1.9 s per chunk): ``--part ROW/COLUMN=DIR --seeds
+One long evaluation cell on two lanes (AVD: ~2 s per chunk): ``--part ROW/COLUMN=DIR --seeds
 6000-6024`` runs only that cell's agent and settings on those seeds into DIR, the other lane the
 other seeds into its own DIR; then ``--stages eval --adopt ROW/COLUMN=DIR1,DIR2`` (the whole
 ``--seeds``) adopts both and writes the table.

@@ -127,8 +127,9 @@ ogbench_lane() {
   swmctl train --eval-only --model og_swm --saqa og_saqa --json > og_swm_eval.json
   # the base policy of stack_blue_yellow: 300 expert demonstrations, with the cubes' positions as
   # an auxiliary target (docs/base-policy.md "The OGBench stacking rows")
-  # and of stack_blue_green, whose samples the world model's second stage also sees
-  for t in stack_blue_yellow stack_blue_green; do
+  # and of stack_blue_green, whose samples the world model's second stage also sees, and of
+  # stack_yellow_red (the third stacking row of the table)
+  for t in stack_blue_yellow stack_blue_green stack_yellow_red; do
     swmctl collect --env ogbench --policy expert --task $t --seeds 0-299 --out og_expert_$t
     swmctl train --kind policy --data og_expert_$t --task $t --out og_policy_$t --config "$CFG/policy_ogbench.yaml"
   done
@@ -204,6 +205,8 @@ swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --plan
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy
 swmctl eval --task stack_blue_green --policy og_policy_stack_blue_green --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy_stack_blue_green
+swmctl eval --task stack_yellow_red --policy og_policy_stack_yellow_red --planner none \
+    --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy_stack_yellow_red
 
 SHIP="python $HERE/ship_checkpoint.py"
 $SHIP lt_swm_ft7/best swm_langtable --eval-only lt_swm_ft7_eval.json --eval-only lt_swm_ft7_eval_ood.json \
@@ -219,6 +222,8 @@ $SHIP lt_policy_push_red_moon_to_blue_cube/best policy_push_red_moon_to_blue_cub
 $SHIP og_policy_stack_blue_yellow/best policy_stack_blue_yellow --eval eval_og_policy \
     --note "data: 300 expert demonstrations (seeds 0-299); training: scripts/defaults/policy_ogbench.yaml, 12,000 steps (83 minutes on one thread beside two other jobs)"
 $SHIP og_policy_stack_blue_green/best policy_stack_blue_green --eval eval_og_policy_stack_blue_green \
+    --note "data: 300 expert demonstrations (seeds 0-299); training: scripts/defaults/policy_ogbench.yaml, 12,000 steps"
+$SHIP og_policy_stack_yellow_red/best policy_stack_yellow_red --eval eval_og_policy_stack_yellow_red \
     --note "data: 300 expert demonstrations (seeds 0-299); training: scripts/defaults/policy_ogbench.yaml, 12,000 steps"
 $SHIP lt_avd/last avd_langtable \
     --note "data: 1,800 expert push_red_moon_to_green_star demonstrations (seeds 0-1799), 60 play episodes and the expert push branches' trunks (seeds 0-39); training: scripts/defaults/avd_langtable.yaml, 4,030 steps"
