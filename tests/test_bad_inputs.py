@@ -50,10 +50,18 @@ def run_cli(*args, cwd: Path | None = None, capfd=None) -> tuple[int, str, str]:
     return code, out, err
 
 
+def _sigint_as_in_a_terminal() -> None:
+    # A suite started in the background (`nohup pytest &`) ignores SIGINT, as the shell sets for
+    # background jobs, and a child inherits that: its Python then never raises KeyboardInterrupt.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def swmctl_proc(*args, **kw) -> subprocess.Popen:
+    """``python -m swmctl ARGS`` as a user's terminal would start it (Ctrl-C reaches it)."""
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
     return subprocess.Popen([sys.executable, "-m", "swmctl", *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=REPO, **kw)
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=REPO,
+                            preexec_fn=_sigint_as_in_a_terminal, **kw)
 
 
 def snapshot(root: Path) -> dict[str, str]:
