@@ -203,7 +203,7 @@ class Plan:
         after = {"after": {d: self.cells[d].key for d in deps}, "files": {p: _modified(p) for p in given}}
         out = self.root / "eval" / row.id / f"{column}_{_digest([EvalConfig(**common, **kw).identity(), after])}"
         if column == "avd":
-            kw["planner_settings"]["strips_dir"] = str(out / "avd_strips")
+            kw["planner_settings"]["strips_dir"] = avd_strips_dir(out)
         ecfg = EvalConfig(**common, **kw)
         ecfg.check()
         cid = f"eval/{row.id}/{column}"
@@ -259,6 +259,11 @@ def given_runs(runs: dict[str, str], flag: str, known: set[str]) -> dict[str, st
             raise SwmctlError(f"{flag} {task}={run}: no such run folder")
         out[task] = str(Path(run).resolve())
     return out
+
+
+def avd_strips_dir(folder: Path) -> str:
+    """Where an AVD evaluation into ``folder`` (a cell's, or a part's) saves its predicted-frame strips."""
+    return str(Path(folder).resolve() / "avd_strips")
 
 
 def _digest(obj: Any) -> str:

@@ -9,7 +9,7 @@ from typing import Any, Callable
 
 from swmctl.errors import SwmctlError
 from swmctl.evaluation.improvement.config import TableConfig
-from swmctl.evaluation.improvement.plan import Cell, Plan
+from swmctl.evaluation.improvement.plan import Cell, Plan, avd_strips_dir
 from swmctl.evaluation.improvement.state import Markers, cell_state, first_missing
 from swmctl.evaluation.improvement.table import write_table
 from swmctl.evaluation.records import load_episode_records
@@ -128,10 +128,8 @@ def run_part(cfg: TableConfig, row_column: str, out: Path) -> dict[str, Any]:
             raise SwmctlError(f"--part {row_column}: {dep} is not done; run the table's collect and train stages first")
     ecfg = cell.eval_config
     if "strips_dir" in ecfg.planner_settings:  # the predicted-frame strips of the part go with its episodes
-        ecfg = dataclasses.replace(ecfg, planner_settings={**ecfg.planner_settings,
-                                                           "strips_dir": str(Path(out).resolve() / "avd_strips")})
-    Path(out).mkdir(parents=True, exist_ok=True)
-    lock = FolderLock(Path(out)).acquire()  # FolderBusy (one line) if another part runs into it
+        ecfg = dataclasses.replace(ecfg, planner_settings={**ecfg.planner_settings, "strips_dir": avd_strips_dir(out)})
+    lock = FolderLock(Path(out)).acquire()  # makes the folder; FolderBusy (one line) if another part runs into it
     try:
         return evaluate(ecfg, Path(out), workers=cfg.workers, videos=cfg.videos)
     finally:
