@@ -48,11 +48,19 @@ def trace_episode(cfg: Any, seed: int) -> dict[str, Any]:
     agent, env = build_agent(cfg), make_eval_env(cfg.world, cfg.task, cfg.ood, cfg.max_steps)
     rows: list[dict[str, Any]] = []
     last_info: dict[str, Any] = {}
+    # (step, env subgoal) at every step where the env's progress changes: a grasp that starts and
+    # ends between two decisions never reaches the completion test, which only reads decision frames
+    env_changes: list[tuple[int, int]] = []
+    observed = [0]  # frames seen: the env step of the next one is observed - 1
     observe = agent.observe
 
     def observe_and_keep(frame: Any, info: dict[str, Any] | None = None) -> None:
         last_info.clear()
         last_info.update(info or {})
+        progress = int(last_info.get("subgoal_index", -1))
+        if progress != (env_changes[-1][1] if env_changes else 0):
+            env_changes.append((observed[0], progress))
+        observed[0] += 1
         observe(frame, info)
 
     def trace(decision: Decision) -> None:
@@ -65,7 +73,20 @@ def trace_episode(cfg: Any, seed: int) -> dict[str, Any]:
     agent.on_decision = trace
     rec = run_episode(cfg, seed, env, agent)
     env.close()
-    return {"seed": seed, "success": rec["success"], "steps": rec["steps"], "decisions": rows}
+    return {"seed": seed, "success": rec["success"], "steps": rec["steps"], "decisions": rows,
+            "env_changes": env_changes, "between_decisions": between_decisions(rows, env_changes, rec["steps"])}
+
+
+def between_decisions(rows: Sequence[dict[str, Any]], changes: Sequence[tuple[int, int]], steps: int) -> int:
+    """How many spells of env progress (a subgoal the env judged done, from a change up to the
+    next) began and ended without a decision frame inside them: the completion test never saw them."""
+    decided = [r["step"] for r in rows]
+    missed = 0
+    for i, (start, progress) in enumerate(changes):
+        end = changes[i + 1][0] if i + 1 < len(changes) else steps + 1
+        if progress > 0 and not any(start <= d < end for d in decided):
+            missed += 1
+    return missed
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -93,7 +114,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if args.json:
                 print(json.dumps(out))
                 continue
-            print(f"seed {seed}: success {out['success']} in {out['steps']} steps")
+            print(f"seed {seed}: success {out['success']} in {out['steps']} steps; env progress changes "
+                  f"(step, subgoal) {out['env_changes']}, {out['between_decisions']} spell(s) between decisions")
             print("  step  done scores       subgoal  env")
             for r in out["decisions"]:
                 move = f"{r['subgoal_before']}->{r['subgoal']}" if r["subgoal"] != r["subgoal_before"] else f"{r['subgoal']}"

@@ -325,6 +325,8 @@ def test_subgoal_line_says_the_switching_in_words():
     line = subgoal_line({**a, "missed_switches": 4, "median_switch_delay_steps": 8.0})
     assert line.endswith("2 premature, 4 missed (done, never left); median delay 8 steps after the env's completion")
     assert "median delay - steps" in subgoal_line({**a, "missed_switches": 0, "median_switch_delay_steps": None})
+    line = subgoal_line({**a, "missed_switches": 4, "missed_at_a_decision": 1, "median_switch_delay_steps": 8.0})
+    assert "4 missed (done, never left, 1 of them done at a decision)" in line
 
 
 def test_whole_time_per_chunk_is_summarised_over_the_records_that_have_it(tiny_model):

@@ -519,6 +519,7 @@ def test_multistep_closed_loop_switches_subgoal_and_policy_on_zero_horizon_answe
     # the stub judged wrongly: the env's own progress says the first push was not done then
     assert rec["true_subgoal_at_switch"] == [0] and rec["true_subgoals_done"] == 0
     assert rec["true_subgoal_done_steps"] == []
+    assert rec["true_subgoal_at_decision"] == [0, 0, 0, 0]  # one per chunk of 4 steps
     agg = info["aggregated"]
     assert (agg["first_subgoal_done"], agg["subgoal_switches"], agg["premature_switches"]) == (0, 1, 1)
     assert agg["missed_switches"] == 0 and agg["median_switch_delay_steps"] is None
@@ -542,6 +543,11 @@ def test_subgoal_trace_shows_each_decisions_done_scores_the_agents_subgoal_and_t
     assert [r["subgoal"] for r in rows] == [0, 0, 1, 1] and rows[2]["subgoal_before"] == 0
     assert rows[0]["done_scores"][0] < 0.5 < rows[2]["done_scores"][0]  # the stub's answers flipped to yes
     assert all(r["env_subgoal"] == 0 for r in rows)  # the env never saw the first push done: premature
+    assert out["env_changes"] == [] and out["between_decisions"] == 0
+    # grasped at step 5 for 2 steps (no decision at 4..6), again from 11 to 14 (decision 12 inside it)
+    assert trace.between_decisions(rows, [(5, 1), (7, 0), (11, 1), (15, 0)], 16) == 1
+    assert trace.between_decisions(rows, [(13, 1)], 16) == 1  # to the end, no decision after 12
+    assert trace.between_decisions(rows, [(12, 1)], 16) == 0
 
 
 def test_subgoal_summary_counts_premature_missed_and_the_delay_of_switches_on_time():
@@ -561,6 +567,22 @@ def test_subgoal_summary_counts_premature_missed_and_the_delay_of_switches_on_ti
     assert agg["missed_switches"] == 2 and agg["median_switch_delay_steps"] == 9.0
     old = [{k: v for k, v in r.items() if k != "true_subgoal_done_steps"} for r in records]
     assert "missed_switches" not in subgoal_summary(old)  # records from before the field still summarise
+    assert "missed_at_a_decision" not in agg  # no record says what the env held at the decisions
+
+
+def test_missed_switches_tell_a_subgoal_done_at_a_decision_from_one_done_only_between_two():
+    from swmctl.evaluation.runner import subgoal_summary
+
+    def rec(done_at, at_decision):  # grasped at done_at, never left the first subgoal
+        return {"success": False, "true_subgoals_done": len(done_at), "true_subgoal_done_steps": done_at,
+                "subgoal_switch_steps": [], "true_subgoal_at_switch": [], "true_subgoal_at_decision": at_decision}
+
+    held = rec([9], [0, 0, 1, 1, 0])      # still grasped at two decisions: the completion test said no
+    flicker = rec([13], [0, 0, 0, 0, 0])  # grasped for a step between two decisions: never before the test
+    agg = subgoal_summary([held, flicker, rec([], [0, 0])])
+    assert agg["missed_switches"] == 2 and agg["missed_at_a_decision"] == 1
+    assert "missed_at_a_decision" not in subgoal_summary([held, {k: v for k, v in flicker.items()
+                                                                 if k != "true_subgoal_at_decision"}])
 
 
 def test_subgoal_summary_follows_the_subgoal_each_switch_left_when_the_agent_goes_back():

@@ -199,9 +199,13 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
     # before the subgoal was truly done is a switching error of the world model's zero-horizon answers
     true_at_switch: list[int] = []
     true_done_steps: list[int] = []  # the step at which the env judged each subgoal done
+    # the env's progress at each decision, the only frames the completion test reads: a subgoal done
+    # only between two decisions (OGBench's "grasped" flickers for a step) was never before the test
+    true_at_decision: list[int] = []
     to_go = ToGo.start(info)
     while not done:
         switches = len(agent.stats.subgoal_switches)
+        true_at_decision.append(int(info.get("subgoal_index", 0)))
         chunk = agent.act(frame)
         true_at_switch += [int(info.get("subgoal_index", 0))] * (len(agent.stats.subgoal_switches) - switches)
         for j, action in enumerate(chunk):
@@ -236,6 +240,7 @@ def run_episode(cfg: EvalConfig, seed: int, env: Any, agent: Any, video: Path | 
         rec["true_subgoals_done"] = max(int(info["subgoal_index"]), len(true_done_steps))
         rec["true_subgoal_at_switch"] = true_at_switch
         rec["true_subgoal_done_steps"] = true_done_steps
+        rec["true_subgoal_at_decision"] = true_at_decision
     if to_go.tracked:
         rec["to_go_m"] = to_go.record()
     if frames is not None:
@@ -320,9 +325,11 @@ def _from_dict(d: dict[str, Any]) -> EvalConfig:
 def subgoal_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
     """For tasks of several subgoals: episodes that truly did the first one, the agent's subgoal
     switches, how many of them came before the env's own progress said the subgoal they left was
-    done (premature), how many subgoals the env saw done but the agent never left (missed), the
-    median steps from the env's completion to the agent's first switch on time, and (where the
-    agent may go back, ``--undo-threshold``) its reverts."""
+    done (premature), how many subgoals the env saw done but the agent never left (missed; of
+    them, how many the env still judged done at one of the agent's decisions, the frames its
+    completion test reads: the rest were done only between two decisions), the median steps from
+    the env's completion to the agent's first switch on time, and (where the agent may go back,
+    ``--undo-threshold``) its reverts."""
     rec = [r for r in records if "true_subgoal_at_switch" in r]
     if not rec:
         return {}
@@ -338,20 +345,26 @@ def subgoal_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
         out["subgoal_reverts"] = sum(len(r["subgoal_revert_steps"]) for r in rec)
     timed = [r for r in rec if "true_subgoal_done_steps" in r]  # records written before the field lack it
     if timed:
-        delays, missed = [], 0
+        delays, missed, missed_seen = [], 0, 0
+        seen = [r for r in timed if "true_subgoal_at_decision" in r]  # a newer field still
         for r in timed:
             done_at, switched_at, true_at = r["true_subgoal_done_steps"], r["subgoal_switch_steps"], r["true_subgoal_at_switch"]
             gone = left(r)
             # a non-final subgoal the env saw done that the agent never left (on success the last
             # done subgoal is the final one: nothing to switch to)
             switchable = len(done_at) - int(bool(r["success"]))
-            missed += sum(1 for i in range(switchable) if i not in gone)
+            never_left = [i for i in range(switchable) if i not in gone]
+            missed += len(never_left)
+            if "true_subgoal_at_decision" in r:
+                missed_seen += sum(1 for i in never_left if any(t > i for t in r["true_subgoal_at_decision"]))
             on_time: dict[int, int] = {}  # subgoal -> the first switch that left it once it was done
             for k, i in enumerate(gone):
                 if true_at[k] > i and i < len(done_at):
                     on_time.setdefault(i, k)
             delays += [switched_at[k] - done_at[i] for i, k in on_time.items()]
         out["missed_switches"] = missed
+        if len(seen) == len(timed):
+            out["missed_at_a_decision"] = missed_seen
         out["median_switch_delay_steps"] = float(np.median(delays)) if delays else None
     return out
 

@@ -442,7 +442,8 @@ def subgoal_line(a: dict[str, Any]) -> str:
             f"switches, {a['premature_switches']} premature")
     if "missed_switches" in a:
         delay = a["median_switch_delay_steps"]
-        line += (f", {a['missed_switches']} missed (done, never left); median delay "
+        seen = f", {a['missed_at_a_decision']} of them done at a decision" if "missed_at_a_decision" in a else ""
+        line += (f", {a['missed_switches']} missed (done, never left{seen}); median delay "
                  f"{'-' if delay is None else f'{delay:.0f}'} steps after the env's completion")
     if "subgoal_reverts" in a:
         line += f"; {a['subgoal_reverts']} reverts (a passed subgoal judged undone)"

@@ -214,7 +214,8 @@ class Plan:
             agg = info["aggregated"]
             kept = {k: agg[k] for k in ("episodes", "successes", "pc_success", "ci95", "plan_s_per_chunk",
                                         "decide_s_per_chunk", "eval_ep_s",
-                                        "first_subgoal_done", "subgoal_switches", "premature_switches", "missed_switches", "subgoal_reverts",
+                                        "first_subgoal_done", "subgoal_switches", "premature_switches", "missed_switches", "missed_at_a_decision",
+                                        "subgoal_reverts",
                                         "median_switch_delay_steps", "failures_to_go")
                     if k in agg}
             if adopted is None:
