@@ -74,17 +74,20 @@ def trace_episode(cfg: Any, seed: int) -> dict[str, Any]:
     rec = run_episode(cfg, seed, env, agent)
     env.close()
     return {"seed": seed, "success": rec["success"], "steps": rec["steps"], "decisions": rows,
-            "env_changes": env_changes, "between_decisions": between_decisions(rows, env_changes, rec["steps"])}
+            "env_changes": env_changes,
+            "between_decisions": between_decisions(rows, env_changes, rec["steps"], len(agent.spec.subgoals))}
 
 
-def between_decisions(rows: Sequence[dict[str, Any]], changes: Sequence[tuple[int, int]], steps: int) -> int:
-    """How many spells of env progress (a subgoal the env judged done, from a change up to the
-    next) began and ended without a decision frame inside them: the completion test never saw them."""
+def between_decisions(rows: Sequence[dict[str, Any]], changes: Sequence[tuple[int, int]], steps: int,
+                      subgoals: int) -> int:
+    """How many spells of env progress (a non-final subgoal the env judged done, from a change up
+    to the next) began and ended without a decision frame inside them: the completion test never
+    saw them. (Progress ``subgoals``, the task done, ends the episode: nothing left to test.)"""
     decided = [r["step"] for r in rows]
     missed = 0
     for i, (start, progress) in enumerate(changes):
         end = changes[i + 1][0] if i + 1 < len(changes) else steps + 1
-        if progress > 0 and not any(start <= d < end for d in decided):
+        if 0 < progress < subgoals and not any(start <= d < end for d in decided):
             missed += 1
     return missed
 

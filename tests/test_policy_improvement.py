@@ -545,9 +545,10 @@ def test_subgoal_trace_shows_each_decisions_done_scores_the_agents_subgoal_and_t
     assert all(r["env_subgoal"] == 0 for r in rows)  # the env never saw the first push done: premature
     assert out["env_changes"] == [] and out["between_decisions"] == 0
     # grasped at step 5 for 2 steps (no decision at 4..6), again from 11 to 14 (decision 12 inside it)
-    assert trace.between_decisions(rows, [(5, 1), (7, 0), (11, 1), (15, 0)], 16) == 1
-    assert trace.between_decisions(rows, [(13, 1)], 16) == 1  # to the end, no decision after 12
-    assert trace.between_decisions(rows, [(12, 1)], 16) == 0
+    assert trace.between_decisions(rows, [(5, 1), (7, 0), (11, 1), (15, 0)], 16, 2) == 1
+    assert trace.between_decisions(rows, [(13, 1)], 16, 2) == 1  # to the end, no decision after 12
+    assert trace.between_decisions(rows, [(12, 1)], 16, 2) == 0
+    assert trace.between_decisions(rows, [(12, 1), (14, 2)], 14, 2) == 0  # success ends it: no test to miss
 
 
 def test_subgoal_summary_counts_premature_missed_and_the_delay_of_switches_on_time():
