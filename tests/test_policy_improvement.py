@@ -551,6 +551,34 @@ def test_subgoal_trace_shows_each_decisions_done_scores_the_agents_subgoal_and_t
     assert trace.between_decisions(rows, [(12, 1), (14, 2)], 14, 2) == 0  # success ends it: no test to miss
 
 
+def test_subgoal_trace_sums_up_spells_by_length_and_what_the_completion_test_read_in_them():
+    spec = importlib.util.spec_from_file_location("subgoal_trace", SCRIPT.parent / "subgoal_trace.py")
+    trace = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(trace)
+
+    def dec(step, score, on=0, env=0):  # noqa: ANN001
+        return {"step": step, "done_scores": [score, 0.0], "subgoal_before": on, "subgoal": on, "env_subgoal": env}
+
+    # a touch between decisions (5), a lift read at 12 and 16 that passes, then placed (success at 21)
+    lifted = {"steps": 21, "env_changes": [(5, 1), (6, 0), (11, 1), (21, 2)],
+              "decisions": [dec(0, 0.0), dec(4, 0.1), dec(8, 0.2), dec(12, 0.6, env=1), dec(16, 0.95, env=1),
+                            dec(20, 0.1, on=1, env=1)]}
+    # a 2-step slip read once at 0.7, and a stack straight from no grasp at the last step (not a spell)
+    slipped = {"steps": 9, "env_changes": [(4, 1), (6, 0), (9, 2)],
+               "decisions": [dec(0, 0.0), dec(4, 0.7, env=1), dec(8, 0.3)]}
+    assert trace.spells(lifted, 0, 2) == [(5, 6), (11, 22)] and trace.spells(slipped, 0, 2) == [(4, 6)]
+    s = trace.summarise([lifted, slipped], 0, 0.9, 2)
+    b = s["spells_by_length"]
+    assert b["1-1"] == {"spells": 1, "no_decision": 1, "passed": 0, "above_0.5": 0, "at_most_0.5": 0,
+                        "agent_elsewhere": 0}
+    assert (b["2-3"]["spells"], b["2-3"]["above_0.5"]) == (1, 1) and (b["10+"]["spells"], b["10+"]["passed"]) == (1, 1)
+    assert (s["frames"], s["done_frames"]) == (8, 3)  # the decision on subgoal 1 is not a read of subgoal 0
+    # done frames 0.6, 0.95, 0.7 against not done 0, 0.1, 0.2, 0, 0.3: every pair in order
+    assert s["auc"] == pytest.approx(1.0)
+    assert s["frame_rates"]["0.9"] == {"done_passing": pytest.approx(1 / 3), "not_done_passing": 0.0}
+    assert s["frame_rates"]["0.5"]["done_passing"] == pytest.approx(1.0)
+
+
 def test_subgoal_summary_counts_premature_missed_and_the_delay_of_switches_on_time():
     from swmctl.evaluation.runner import subgoal_summary
 
