@@ -7,8 +7,9 @@ table, for LangTable push (and its OOD block set, and the multi-step tasks) and 
         [--seeds 6000-6049] [--workers 2] [--planner gradient|mppi] [--proposals N] [--set k=v] [--dry-run]
 
 ``shipped`` in place of a run folder (``--model-ogbench shipped``, ``--avd-ogbench shipped``,
-``--policy-run TASK=shipped``) takes the checkpoint packaged in swmctl/pretrained/; a bare
-``--policy-run shipped`` takes every shipped base policy whose task is a row of the table.
+``--policy-run TASK=shipped``, ``TASK_ood=shipped`` for an OOD row's own base) takes the checkpoint
+packaged in swmctl/pretrained/; a bare ``--policy-run shipped`` takes every shipped base policy
+whose task (or OOD row) is a row of the table.
 
 Cells made elsewhere join the table: ``--policy-run TASK=RUN`` and ``--idql-run TASK=RUN`` use
 trained runs instead of collecting and training, and ``--adopt ROW/COLUMN=DIR[,DIR]`` copies the
@@ -142,23 +143,29 @@ def shipped_or_path(value: str | None, world: str, kind: str) -> str | None:
 
 
 def policy_runs(values: Sequence[str]) -> dict[str, str]:
-    """--policy-run's values: TASK=RUN, TASK=shipped (the packaged base of TASK), and a bare
-    'shipped' (every packaged base whose task is one of the table's; explicit ones win)."""
+    """--policy-run's values: TASK=RUN, TASK=shipped (the packaged base of TASK; TASK_ood=shipped
+    the one trained in TASK's OOD scene), and a bare 'shipped' (every packaged base whose task,
+    or OOD row, is one of the table's; explicit ones win)."""
     from swmctl import pretrained
     from swmctl.evaluation.improvement.rows import ROWS
+
+    def packaged(slug: str) -> Path | None:
+        task = slug.removesuffix(pretrained.OOD_SUFFIX)
+        return pretrained.policy_path(task, ood=task != slug)
 
     out = named_values([v for v in values if v.strip() != SHIPPED], "--policy-run")
     for task, run in out.items():
         if run == SHIPPED:
-            path = pretrained.policy_path(task)
+            path = packaged(task)
             if path is None:
                 raise SwmctlError(f"--policy-run {task}=shipped: no base policy is shipped for {task}; pass a run folder")
             out[task] = str(path)
     if any(v.strip() == SHIPPED for v in values):
-        for task in sorted({t for r in ROWS if not r.ood for t in r.policy_tasks} - set(out)):
-            path = pretrained.policy_path(task)
+        slugs = {t + (pretrained.OOD_SUFFIX if r.ood else "") for r in ROWS for t in r.policy_tasks}
+        for slug in sorted(slugs - set(out)):
+            path = packaged(slug)
             if path is not None:
-                out[task] = str(path)
+                out[slug] = str(path)
     return out
 
 

@@ -55,7 +55,7 @@ def success_line(folder: Path) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("checkpoint", type=Path, help="checkpoint folder (e.g. RUN/best)")
-    ap.add_argument("name", help="swm_<world>, policy_<task> or avd_<world>")
+    ap.add_argument("name", help="swm_<world>, policy_<task> (policy_<task>_ood: its OOD scene's base) or avd_<world>")
     ap.add_argument("--eval-only", type=Path, action="append", default=[], help="swmctl train --eval-only --json output")
     ap.add_argument("--eval", type=Path, action="append", default=[], help="swmctl eval output folder")
     ap.add_argument("--note", action="append", default=[], help="a provenance line for the card")

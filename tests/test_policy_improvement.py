@@ -171,19 +171,26 @@ def test_shipped_names_the_packaged_checkpoints_and_a_missing_one_is_one_line(tm
 
 def test_policy_run_shipped_takes_the_packaged_bases_of_the_table_tasks(tmp_path, capsys, monkeypatch):
     """--policy-run TASK=shipped resolves to swmctl/pretrained/policy_TASK; a bare 'shipped' takes
-    every packaged base whose task is a table row (not a base of another task, not for the OOD
-    scene), an explicit TASK=RUN wins, and a task with no packaged base is a one-line error."""
+    every packaged base whose task is a table row (not a base of another task) and the OOD rows'
+    own bases (policy_TASK_ood), an explicit TASK=RUN wins, and a task with no packaged base is a
+    one-line error."""
     pre = tmp_path / "pretrained"
-    for task in ("stack_blue_green", "push_red_moon_to_blue_cube"):  # the second is no row of the table
+    # the second is no row of the table; the third is the OOD row stack_red_green_ood's base
+    for task in ("stack_blue_green", "push_red_moon_to_blue_cube", "stack_red_green_ood"):
         (pre / f"policy_{task}").mkdir(parents=True)
         (pre / f"policy_{task}" / "config.json").write_text("{}")
         (pre / f"policy_{task}" / "model.safetensors").write_bytes(b"")
     monkeypatch.setenv("SWMCTL_PRETRAINED", str(pre))
     mod = load_script()
-    assert mod.policy_runs(["shipped"]) == {"stack_blue_green": str(pre / "policy_stack_blue_green")}
+    assert mod.policy_runs(["shipped"]) == {"stack_blue_green": str(pre / "policy_stack_blue_green"),
+                                            "stack_red_green_ood": str(pre / "policy_stack_red_green_ood")}
+    assert mod.policy_runs(["stack_red_green_ood=shipped"]) == {"stack_red_green_ood": str(pre / "policy_stack_red_green_ood")}
+    with pytest.raises(SwmctlError, match="no base policy is shipped for stack_blue_yellow_ood"):
+        mod.policy_runs(["stack_blue_yellow_ood=shipped"])
     assert mod.policy_runs(["stack_blue_green=shipped"]) == {"stack_blue_green": str(pre / "policy_stack_blue_green")}
     own = tmp_path / "own_run"
-    assert mod.policy_runs(["shipped", f"stack_blue_green={own}"]) == {"stack_blue_green": str(own)}
+    assert mod.policy_runs(["shipped", f"stack_blue_green={own}"]) == {
+        "stack_blue_green": str(own), "stack_red_green_ood": str(pre / "policy_stack_red_green_ood")}
     assert mod.main(["--root", str(tmp_path / "t"), "--policy-run", "stack_yellow_red=shipped", "--dry-run"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "no base policy is shipped for stack_yellow_red" in err
@@ -191,6 +198,9 @@ def test_policy_run_shipped_takes_the_packaged_bases_of_the_table_tasks(tmp_path
                      "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "train/base/stack_blue_green" not in out and "eval/stack_blue_green/base" in out
+    assert mod.main(["--root", str(tmp_path / "t"), "--rows", "stack_ood", "--policy-run", "shipped", "--dry-run"]) == 0
+    out = capsys.readouterr().out  # the packaged OOD base stands in for its row's training, the other row trains its own
+    assert "train/base/stack_red_green_ood" not in out and "train/base/stack_blue_yellow_ood" in out
 
 
 def test_undo_threshold_reaches_the_cells_that_switch_subgoals(lt_model, avd_run, tmp_path, capsys):

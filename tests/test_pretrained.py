@@ -2,6 +2,7 @@
 collect use when --model, --policy, --out or --policy are omitted, and the shipped set itself."""
 
 import json
+import shutil
 import os
 import subprocess
 import sys
@@ -77,6 +78,22 @@ def test_defaults_resolve_in_both_worlds_and_a_missing_policy_falls_back(fake_ro
     # an explicit --model is not joined by a shipped policy the user did not ask for
     assert eval_defaults("push_red_moon_to_blue_cube", Path("m"), None, "mppi") == (Path("m"), None)
     assert [s.kind for s in shipped()] == ["world model", "world model", "base policy"]
+    # --ood prefers the base trained in the OOD scene where one is shipped, else the task's own
+    assert eval_defaults("push_red_moon_to_blue_cube", None, None, "mppi", ood=True)[1] == (
+        fake_root / "policy_push_red_moon_to_blue_cube")
+    from test_policy_diffusion import tiny_policy
+
+    tiny_policy().save(fake_root / "policy_push_red_moon_to_blue_cube_ood")
+    try:
+        assert policy_path("push_red_moon_to_blue_cube", ood=True) == fake_root / "policy_push_red_moon_to_blue_cube_ood"
+        assert eval_defaults("push_red_moon_to_blue_cube", None, None, "mppi", ood=True)[1] == (
+            fake_root / "policy_push_red_moon_to_blue_cube_ood")
+        assert eval_defaults("push_red_moon_to_blue_cube", None, None, "mppi")[1] == (
+            fake_root / "policy_push_red_moon_to_blue_cube")
+        ood = [s for s in shipped() if s.ood]
+        assert [(s.task, s.world) for s in ood] == [("push_red_moon_to_blue_cube", "langtable")]
+    finally:
+        shutil.rmtree(fake_root / "policy_push_red_moon_to_blue_cube_ood")
     monkeypatch.setenv("SWMCTL_PRETRAINED", str(fake_root / "nothing"))
     with pytest.raises(SwmctlError, match="no world model is shipped for langtable"):
         eval_defaults("reach_blue_cube", None, None, "mppi")

@@ -250,7 +250,7 @@ def run_eval(req: EvalRequest) -> dict[str, Any]:
         raise SwmctlError("--set applies to a planner, not to --planner none")
     seed_list = parse_seed_spec(req.seeds)
     # the first policy stands for all of them here: the world model comes from its world
-    model, first = eval_defaults(req.task, model, policies[0] if policies else None, planner)
+    model, first = eval_defaults(req.task, model, policies[0] if policies else None, planner, ood=req.ood)
     auto = planner == AUTO_PLANNER
     n_policies = len(policies) or int(first is not None)
     planner, proposals = default_planning(planner, proposals, n_policies, world_of_task(req.task))
@@ -351,20 +351,28 @@ def shipped_default(what: str, path: Path) -> Path:
 
 
 def eval_defaults(task: str, model: Path | None, policy: Path | None,
-                  planner: str | None) -> tuple[Path | None, Path | None]:
+                  planner: str | None, ood: bool = False) -> tuple[Path | None, Path | None]:
     """The world model and base policy ``swmctl eval`` uses when --model / --policy are omitted.
 
     With neither given, the task's shipped base policy (if one is shipped) proposes and the
     world's shipped world model plans (see :func:`default_planning`) or, with --planner none,
-    the policy acts alone. A world model the planner needs comes from the policy's world, else the task's.
+    the policy acts alone. In the OOD scene (``ood``) the base trained there is preferred where one
+    is shipped, else the task's own. A world model the planner needs comes from the policy's world,
+    else the task's.
     """
     from swmctl.pretrained import policy_path
 
     needs_model = planner not in (None, "none", "idql")
     if model is None and policy is None:
-        shipped_policy = policy_path(task) if planner != "idql" else None
+        shipped_policy, label = None, task
+        if planner != "idql":
+            shipped_policy = policy_path(task, ood=True) if ood else None
+            if shipped_policy is not None:
+                label = f"{task} (trained in its OOD scene)"
+            else:
+                shipped_policy = policy_path(task)
         if shipped_policy is not None:
-            policy = shipped_default(f"base policy of {task}", shipped_policy)
+            policy = shipped_default(f"base policy of {label}", shipped_policy)
         elif not needs_model:
             raise SwmctlError(f"no base policy is shipped for {task}: pass --policy RUN_DIR, or plan with the "
                               "shipped world model (--planner mppi)")

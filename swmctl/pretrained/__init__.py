@@ -5,7 +5,8 @@ from the task name (``plan``, ``eval``) or the image size (``ask``: 180x320 is a
 camera frame, 224x224 an OGBench one), and the checkpoint from this folder:
 
 - ``swm_<world>/``: the embedded world model of each world;
-- ``policy_<task>/``: the base diffusion policy of a task, where one is shipped;
+- ``policy_<task>/``: the base diffusion policy of a task, where one is shipped, and
+  ``policy_<task>_ood/`` the one trained on the task's out-of-distribution scene (``--ood``);
 - ``avd_<world>/``: the video-diffusion (AVD) baseline of a world, where one is shipped
   (``swmctl eval --planner avd`` without ``--avd``).
 
@@ -43,6 +44,7 @@ class Shipped:
     world: str
     task: str | None  # the policy's task; None for a world model
     path: Path
+    ood: bool = False  # a base policy trained on the task's out-of-distribution scene
 
 
 def _is_checkpoint(folder: Path) -> bool:
@@ -55,9 +57,12 @@ def world_model_path(world: str) -> Path | None:
     return folder if _is_checkpoint(folder) else None
 
 
-def policy_path(task: str) -> Path | None:
-    """The shipped base policy of ``task``, or None if none is shipped for it."""
-    folder = root() / f"policy_{task}"
+OOD_SUFFIX = "_ood"  # policy_<task>_ood: the base of the task's OOD scene (the table's <task>_ood row)
+
+
+def policy_path(task: str, ood: bool = False) -> Path | None:
+    """The shipped base policy of ``task`` (of its OOD scene with ``ood``), or None if none is shipped."""
+    folder = root() / f"policy_{task}{OOD_SUFFIX if ood else ''}"
     return folder if _is_checkpoint(folder) else None
 
 
@@ -115,12 +120,14 @@ def shipped() -> list[Shipped]:
     for folder in sorted(root().glob("policy_*")):
         if _is_checkpoint(folder):
             task = folder.name[len("policy_"):]
-            out.append(Shipped("base policy", world_of_task(task), task, folder))
+            ood = task.endswith(OOD_SUFFIX)
+            task = task.removesuffix(OOD_SUFFIX)
+            out.append(Shipped("base policy", world_of_task(task), task, folder, ood))
     for folder in sorted(root().glob("avd_*")):
         if _is_checkpoint(folder):
             out.append(Shipped("AVD baseline", folder.name[len("avd_"):], None, folder))
     return out
 
 
-__all__ = ["CAMERA_SIZES", "PACKAGE_ROOT", "Shipped", "avd_path", "default_world_model", "policy_path", "root", "shipped", "world_model_path",
+__all__ = ["CAMERA_SIZES", "OOD_SUFFIX", "PACKAGE_ROOT", "Shipped", "avd_path", "default_world_model", "policy_path", "root", "shipped", "world_model_path",
            "world_of_image", "world_of_task"]
