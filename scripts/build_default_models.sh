@@ -11,6 +11,8 @@
 # policy branches, 30 min + 5 x 3,000 steps (about 30-65 min each) of fine-tuning. The stage
 # times measured 2026-12-15 are in README "Shipped models"; the seventh stage's (2026-12-22):
 # 15 min of branches and 63 min of fine-tuning on one thread beside another job.
+# The two OOD-background bases (2026-12-25) add about 3 hours to the OGBench lane: 2 x (14-27 min of
+# demonstrations + 70-105 min of policy), which may make it the longer one.
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
 W=$(realpath -m "${1:-build/defaults}")
@@ -133,6 +135,13 @@ ogbench_lane() {
     swmctl collect --env ogbench --policy expert --task $t --seeds 0-299 --out og_expert_$t
     swmctl train --kind policy --data og_expert_$t --task $t --out og_policy_$t --config "$CFG/policy_ogbench.yaml"
   done
+  # the bases of the two OOD-background rows (policy_<task>_ood): 300 expert demonstrations in the
+  # new background, the same recipe (docs/base-policy.md, thirty-sixth session)
+  for t in stack_red_green stack_blue_yellow; do
+    swmctl collect --env ogbench --policy expert --task $t --ood --seeds 0-299 --out og_expert_${t}_ood
+    swmctl train --kind policy --data og_expert_${t}_ood --task $t --out og_policy_${t}_ood \
+        --config "$CFG/policy_ogbench.yaml"
+  done
   # the AVD baseline (docs/baselines.md "The OGBench AVD"): the stacking base's demonstrations
   swmctl train --kind avd --data og_expert_stack_blue_yellow --out og_avd --config "$CFG/avd_ogbench.yaml"
   # second stage: branches of the two bases' own samples plus fresh expert / mix branch data, fine-tuned
@@ -207,6 +216,10 @@ swmctl eval --task stack_blue_green --policy og_policy_stack_blue_green --planne
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy_stack_blue_green
 swmctl eval --task stack_yellow_red --policy og_policy_stack_yellow_red --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy_stack_yellow_red
+for t in stack_red_green stack_blue_yellow; do
+  swmctl eval --task $t --ood --policy og_policy_${t}_ood --planner none \
+      --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy_${t}_ood
+done
 
 SHIP="python $HERE/ship_checkpoint.py"
 $SHIP lt_swm_ft7/best swm_langtable --eval-only lt_swm_ft7_eval.json --eval-only lt_swm_ft7_eval_ood.json \
@@ -225,6 +238,10 @@ $SHIP og_policy_stack_blue_green/best policy_stack_blue_green --eval eval_og_pol
     --note "data: 300 expert demonstrations (seeds 0-299); training: scripts/defaults/policy_ogbench.yaml, 12,000 steps"
 $SHIP og_policy_stack_yellow_red/best policy_stack_yellow_red --eval eval_og_policy_stack_yellow_red \
     --note "data: 300 expert demonstrations (seeds 0-299); training: scripts/defaults/policy_ogbench.yaml, 12,000 steps"
+for t in stack_red_green stack_blue_yellow; do
+  $SHIP og_policy_${t}_ood/best policy_${t}_ood --eval eval_og_policy_${t}_ood \
+      --note "data: 300 expert demonstrations in the OOD background (seeds 0-299, --ood); training: scripts/defaults/policy_ogbench.yaml, 12,000 steps"
+done
 $SHIP lt_avd/last avd_langtable \
     --note "data: 1,800 expert push_red_moon_to_green_star demonstrations (seeds 0-1799), 60 play episodes and the expert push branches' trunks (seeds 0-39); training: scripts/defaults/avd_langtable.yaml, 4,030 steps"
 $SHIP og_avd/last avd_ogbench \

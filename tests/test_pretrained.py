@@ -17,7 +17,7 @@ from swmctl.errors import SwmctlError
 from swmctl.model.actions import ActionStats
 from swmctl.model.swm import SemanticWorldModel
 from swmctl.planning.spec import load_task_spec, spec_questions
-from swmctl.pretrained import (PACKAGE_ROOT, default_world_model, policy_path, shipped, world_of_image,
+from swmctl.pretrained import (OOD_SUFFIX, PACKAGE_ROOT, default_world_model, policy_path, shipped, world_of_image,
                                world_of_task)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -141,11 +141,12 @@ def test_collect_has_a_default_out_and_policy(tmp_path):
 
 def test_the_shipped_models_fit_and_load():
     """The package's own defaults (scripts/build_default_models.sh): both world models are there,
-    all of it fits in 40 MB, and each one loads."""
+    all of it fits in 50 MB (six base policies of 6.5 MB each are most of it: each is what keeps its
+    table row reproducible without 1.5-2 hours of training), and each one loads."""
     names = {p.name for p in PACKAGE_ROOT.iterdir() if p.is_dir()}
     assert {"swm_langtable", "swm_ogbench"} <= names
     size = sum(f.stat().st_size for f in PACKAGE_ROOT.rglob("*") if f.is_file())
-    assert size <= 40e6
+    assert size <= 50e6
     for folder in sorted(PACKAGE_ROOT.glob("swm_*")):
         m = SemanticWorldModel.load(folder)
         assert m.world == folder.name[len("swm_"):]
@@ -153,7 +154,8 @@ def test_the_shipped_models_fit_and_load():
     from swmctl.policies.diffusion import DiffusionPolicy
 
     for folder in sorted(PACKAGE_ROOT.glob("policy_*")):
-        assert DiffusionPolicy.load(folder).config.task == folder.name[len("policy_"):]
+        # policy_<task>_ood: a base of the task trained in its OOD scene
+        assert DiffusionPolicy.load(folder).config.task == folder.name[len("policy_"):].removesuffix(OOD_SUFFIX)
     from swmctl.avd.model import AVDModel
 
     for folder in sorted(PACKAGE_ROOT.glob("avd_*")):
