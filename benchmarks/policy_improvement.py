@@ -147,23 +147,21 @@ def policy_runs(values: Sequence[str]) -> dict[str, str]:
     the one trained in TASK's OOD scene), and a bare 'shipped' (every packaged base whose task,
     or OOD row, is one of the table's; explicit ones win)."""
     from swmctl import pretrained
+    from swmctl.evaluation.improvement.plan import task_slug
     from swmctl.evaluation.improvement.rows import ROWS
 
-    def packaged(slug: str) -> Path | None:
-        task = slug.removesuffix(pretrained.OOD_SUFFIX)
-        return pretrained.policy_path(task, ood=task != slug)
-
+    # the packaged base of a row's task slug is policy_<slug>: policy_<task>_ood for an OOD row
     out = named_values([v for v in values if v.strip() != SHIPPED], "--policy-run")
     for task, run in out.items():
         if run == SHIPPED:
-            path = packaged(task)
+            path = pretrained.policy_path(task)
             if path is None:
                 raise SwmctlError(f"--policy-run {task}=shipped: no base policy is shipped for {task}; pass a run folder")
             out[task] = str(path)
     if any(v.strip() == SHIPPED for v in values):
-        slugs = {t + (pretrained.OOD_SUFFIX if r.ood else "") for r in ROWS for t in r.policy_tasks}
+        slugs = {task_slug(t, r.ood) for r in ROWS for t in r.policy_tasks}
         for slug in sorted(slugs - set(out)):
-            path = packaged(slug)
+            path = pretrained.policy_path(slug)
             if path is not None:
                 out[slug] = str(path)
     return out

@@ -346,7 +346,7 @@ def subgoal_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
     timed = [r for r in rec if "true_subgoal_done_steps" in r]  # records written before the field lack it
     if timed:
         delays, missed, missed_seen = [], 0, 0
-        seen = [r for r in timed if "true_subgoal_at_decision" in r]  # a newer field still
+        seen_all = all("true_subgoal_at_decision" in r for r in timed)  # a newer field still
         for r in timed:
             done_at, switched_at, true_at = r["true_subgoal_done_steps"], r["subgoal_switch_steps"], r["true_subgoal_at_switch"]
             gone = left(r)
@@ -363,7 +363,7 @@ def subgoal_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
                     on_time.setdefault(i, k)
             delays += [switched_at[k] - done_at[i] for i, k in on_time.items()]
         out["missed_switches"] = missed
-        if len(seen) == len(timed):
+        if seen_all:
             out["missed_at_a_decision"] = missed_seen
         out["median_switch_delay_steps"] = float(np.median(delays)) if delays else None
     return out

@@ -364,13 +364,9 @@ def eval_defaults(task: str, model: Path | None, policy: Path | None,
 
     needs_model = planner not in (None, "none", "idql")
     if model is None and policy is None:
-        shipped_policy, label = None, task
-        if planner != "idql":
-            shipped_policy = policy_path(task, ood=True) if ood else None
-            if shipped_policy is not None:
-                label = f"{task} (trained in its OOD scene)"
-            else:
-                shipped_policy = policy_path(task)
+        ood_policy = policy_path(task, ood=True) if ood and planner != "idql" else None
+        shipped_policy = ood_policy or (policy_path(task) if planner != "idql" else None)
+        label = f"{task} (trained in its OOD scene)" if ood_policy else task
         if shipped_policy is not None:
             policy = shipped_default(f"base policy of {label}", shipped_policy)
         elif not needs_model:

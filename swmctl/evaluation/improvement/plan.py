@@ -20,6 +20,7 @@ from swmctl.evaluation.runner import EvalConfig, adopt_episodes, evaluate
 from swmctl.policies.config import PolicyTrainConfig
 from swmctl.policies.idql_train import IDQLTrainConfig, train_idql
 from swmctl.policies.train import train_policy
+from swmctl.pretrained import OOD_SUFFIX
 from swmctl.utils.seeds import format_seed_spec
 
 
@@ -53,7 +54,7 @@ def to_jsonable(obj: Any) -> Any:
 
 
 def task_slug(task: str, ood: bool) -> str:
-    return task + ("_ood" if ood else "")
+    return task + (OOD_SUFFIX if ood else "")
 
 
 class Plan:

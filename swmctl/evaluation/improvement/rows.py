@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Iterable
 
 from swmctl.errors import SwmctlError
+from swmctl.pretrained import OOD_SUFFIX  # a row id, like a shipped OOD base, is <task>_ood
 
 COLUMNS = ("base", "idql", "avd", "swm")
 COLUMN_TITLES = {"base": "base", "idql": "IDQL", "avd": "AVD", "swm": "SWM"}
@@ -30,7 +31,7 @@ class Row:
 
     @property
     def id(self) -> str:
-        return self.label + ("_ood" if self.ood else "")
+        return self.label + (OOD_SUFFIX if self.ood else "")
 
     @property
     def multistep(self) -> bool:
