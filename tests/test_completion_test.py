@@ -22,6 +22,7 @@ MS1 = CT.MULTISTEP_TASKS[0]
 def trace(scores, gaps, steps=None):  # noqa: ANN001
     t = CT.SubgoalTrace(MS1, 0, 0)
     t.steps, t.scores, t.gaps = list(steps or range(0, 4 * len(scores), 4)), list(scores), list(gaps)
+    t.truth = [g < 0 for g in gaps]
     return t
 
 
@@ -62,7 +63,10 @@ def test_summary_counts_rates_and_best_threshold():
 
 def test_bad_options_are_one_line(tmp_path, capsys):
     for argv, msg in ((["--thresholds", "0.5,2"], "--thresholds"), (["--every", "0"], "--every"),
-                      (["--tasks", "push_red_moon_to_blue_cube"], "one subgoal")):
+                      (["--tasks", "push_red_moon_to_blue_cube"], "one subgoal"),
+                      (["--world", "ogbench", "--tasks", "reach_red"], "one subgoal"),
+                      (["--world", "ogbench", "--tasks", "stack_red_red"], "stack_red_red"),
+                      (["--ood"], "--tasks")):
         assert CT.main(["--model", str(tmp_path), *argv]) == 2
         err = capsys.readouterr().err
         assert msg in err and err.count("\n") == 1
@@ -84,3 +88,24 @@ def test_run_on_the_oracle_with_a_tiny_model(tmp_path, capsys):
     assert len(traces) == len(parse_task(MS1).subgoals) - 1 == 1
     assert traces[0].steps == [0, 4, 8, 12] and all(0 <= s <= 1 for s in traces[0].scores)
     assert a["done_frames"] == sum(traces[0].truth) and traces[0].gaps[0] > 0
+
+
+def test_ogbench_truth_is_the_envs_grasp_progress_on_the_expert(tmp_path, capsys):
+    """OGBench: the expert of seed 9100 grasps at step 10 (and stacks at 25); the traced truth of
+    the grasp subgoal is the env's own privileged progress at the traced frames."""
+    pytest.importorskip("ogbench")
+    torch.manual_seed(0)
+    task = "stack_blue_yellow"
+    qs = sorted(set(spec_questions(load_task_spec("ogbench", task))))
+    m = SemanticWorldModel.build(qs, ActionStats.from_bounds(-1, 1, dim=5), "ogbench", (224, 224),
+                                 image_size=(112, 112), max_actions=16, d_model=32, conv_channels=32, head_hidden=64)
+    m.save(tmp_path / "m", {"note": "untrained, for tests"})
+    traces = CT.trace_episode(SemanticWorldModel.load(tmp_path / "m"), task, 9100, 4, 20, "ogbench", ood=True)
+    assert len(traces) == 1 and traces[0].steps == [0, 4, 8, 12, 16, 20]
+    assert traces[0].truth == [False, False, False, True, True, True] and not traces[0].gaps
+    assert CT.main(["--model", str(tmp_path / "m"), "--world", "ogbench", "--tasks", task, "--seeds", "9100",
+                    "--max-steps", "20", "--thresholds", "0.5", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["world"] == "ogbench" and report["all"]["done_frames"] == 3 and "by_gap" not in report["all"]
+    assert CT.main(["--model", str(tmp_path / "m"), "--world", "langtable", "--seeds", "100"]) == 2
+    assert "ogbench model" in capsys.readouterr().err
