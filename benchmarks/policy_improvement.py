@@ -77,8 +77,8 @@ def parser() -> argparse.ArgumentParser:
         help="the SWM column's planning value (default: each subgoal's spec, logprob unless it says prob; "
              "prob measured better for gradient over a base policy)")
     add("--done-threshold", type=float, default=None,
-        help="the multi-step rows' completion threshold (default: each spec's, the paper's 0.9; "
-             "benchmarks/completion_test.py measures it)")
+        help="the completion threshold of the rows that switch subgoals (multi-step; stacking: grasp, then "
+             "place) (default: each spec's, the paper's 0.9; benchmarks/completion_test.py measures it)")
     add("--undo-threshold", type=float, default=None,
         help="the rows that switch subgoals (multi-step, stacking): go back to a passed subgoal when the "
              "model's zero-horizon answers fall below this (default: each spec's)")

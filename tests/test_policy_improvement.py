@@ -221,15 +221,17 @@ def test_undo_threshold_reaches_the_cells_that_switch_subgoals(lt_model, avd_run
     assert "--undo-threshold" in capsys.readouterr().err
 
 
-def test_done_threshold_reaches_the_multistep_cells_only(lt_model, avd_run, tmp_path, capsys):
-    """--done-threshold sets the multi-step rows' completion test (base and SWM cells, their own
-    folders); the push rows never test completion and keep their cells; a bad value is one line."""
-    cfg = dict(rows=(PUSH, "MS1"), columns=("base", "swm"))
+def test_done_threshold_reaches_the_cells_that_switch_subgoals(lt_model, avd_run, tmp_path, capsys):
+    """--done-threshold sets the completion test of the multi-step rows (base and SWM cells, their
+    own folders) and of the stacking rows' SWM cells; the push rows never test completion and a
+    stacking base acts without a world model, so they keep their cells; a bad value is one line."""
+    cfg = dict(rows=(PUSH, "MS1", "stack_blue_yellow"), columns=("base", "swm"),
+               models={"langtable": str(lt_model), "ogbench": str(lt_model)})
     plans = {t: im.Plan(tiny_config(tmp_path / "t", lt_model, avd_run, done_threshold=t, **cfg)) for t in (None, 0.5)}
-    for cell in ("eval/MS1/swm", "eval/MS1/base"):
+    for cell in ("eval/MS1/swm", "eval/MS1/base", "eval/stack_blue_yellow/swm"):
         assert plans[None].cells[cell].out != plans[0.5].cells[cell].out
         assert plans[0.5].cells[cell].key["eval"]["done_threshold"] == 0.5
-    for cell in (f"eval/{PUSH}/swm", f"eval/{PUSH}/base"):
+    for cell in (f"eval/{PUSH}/swm", f"eval/{PUSH}/base", "eval/stack_blue_yellow/base"):
         assert plans[None].cells[cell].out == plans[0.5].cells[cell].out
     args = ["--root", str(tmp_path / "t"), "--done-threshold", "0.5"]
     assert load_script().config_from_args(load_script().parser().parse_args(args)).done_threshold == 0.5

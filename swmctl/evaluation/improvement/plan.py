@@ -195,9 +195,8 @@ class Plan:
         kw, deps = self.agent(row, column)
         common = dict(world=row.world, task=row.task, seeds=tuple(self.cfg.seeds), ood=row.ood,
                       model=model if needs_model else None, max_steps=self.cfg.eval_max_steps)
-        if row.multistep:
-            common["done_threshold"] = self.cfg.done_threshold
         if needs_model and row.switches_subgoals:  # only an agent with a world model judges its subgoals
+            common["done_threshold"] = self.cfg.done_threshold
             common["undo_threshold"] = self.cfg.undo_threshold
         named = (common["model"], kw["planner_settings"].get("avd"), kw.get("policy"), *kw.get("subgoal_policies", ()))
         given = [p for p in named if p and p in self.given]
