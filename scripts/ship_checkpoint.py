@@ -47,6 +47,8 @@ def success_line(folder: Path) -> str:
         agent += f" (best of {c['proposals']} proposals)" if picks else f" (from {c['proposals']} base proposals)"
     if c["planner"]:  # evaluations from before the objective existed planned on probabilities
         agent += f" (value {objective_label(c)})"
+    if c.get("done_threshold") is not None:  # a completion test other than the task spec's own
+        agent += f" (subgoal done above {c['done_threshold']})"
     lo, hi = a["ci95"]
     return (f"closed loop {c['task']}{' (ood)' if c['ood'] else ''}, {agent}: {a['successes']}/{a['episodes']} = "
             f"{a['pc_success']:.0f}% [{lo:.0f}, {hi:.0f}] (95% Wilson), seeds {min(c['seeds'])}-{max(c['seeds'])}")
