@@ -12,7 +12,9 @@
 # times measured 2026-12-15 are in README "Shipped models"; the seventh stage's (2026-12-22):
 # 15 min of branches and 63 min of fine-tuning on one thread beside another job.
 # The two OOD-background bases (2026-12-25) add about 3 hours to the OGBench lane: 2 x (14-27 min of
-# demonstrations + 70-105 min of policy), which may make it the longer one.
+# demonstrations + 70-105 min of policy), which may make it the longer one. The OGBench world
+# model's fourth stage (2026-12-25) adds about 20 min: 8 re-renders of 1.5-2 min and 13 min of
+# fine-tuning.
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
 W=$(realpath -m "${1:-build/defaults}")
@@ -183,6 +185,16 @@ ogbench_lane() {
       --test-seeds 12-14,125-129,216-219,236-239,256-259,276-279,316-319,328-329,338-339,348-349
   swmctl train --saqa og_saqa_reach --out og_swm_ft2 --config "$CFG/swm_ogbench_finetune2.yaml" --init-from og_swm_ft
   swmctl train --eval-only --model og_swm_ft2 --saqa og_saqa_reach --json > og_swm_ft2_eval.json
+  # fourth stage: the second stage's stacking collections and the third stage's noisy reach, each
+  # shown again on random floors, 1,000 steps from the third stage (scripts/random_floor_stacking.sh;
+  # docs/world-model.md "OGBench on random floors from the shipped model")
+  RF="og_br_pol_stack_blue_yellow og_br_pol_stack_blue_green og_br_expert2 og_br_mix2 og_br_reach_red og_br_reach_blue og_br_reach_green og_br_reach_yellow"
+  for c in $RF; do swmctl random-floors $c --out ${c}_rf --no-progress; done
+  [ -f og_saqa_rf/meta.json ] || swmctl make-saqa $RF $(for c in $RF; do echo ${c}_rf; done) --out og_saqa_rf \
+      --test-seeds 25-29,125-129,216-219,236-239,256-259,276-279 --no-progress
+  swmctl train --saqa og_saqa_rf --out og_swm_ft3 --config "$CFG/swm_ogbench_random_floors.yaml" --max-steps 1000 \
+      --init-from og_swm_ft2
+  swmctl train --eval-only --model og_swm_ft3 --saqa og_saqa_rf --json > og_swm_ft3_eval.json
 }
 
 langtable_lane > "$W/langtable.log" 2>&1 &
@@ -202,9 +214,9 @@ for t in reach_purple_cube separate_green_moon; do
   swmctl eval --task $t --ood --model lt_swm_ft7 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
       --no-report --no-progress --out eval_lt_ood_$t
 done
-swmctl eval --task reach_red --model og_swm_ft2 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
+swmctl eval --task reach_red --model og_swm_ft3 --planner mppi --seeds 6000-6049 --workers 2 --videos 0 \
     --no-report --no-progress --out eval_og_reach_red
-swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --model og_swm_ft2 --planner select \
+swmctl eval --task stack_blue_yellow --policy og_policy_stack_blue_yellow --model og_swm_ft3 --planner select \
     --proposals 16 --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_og_policy_swm
 swmctl eval --task push_red_moon_to_blue_cube --policy lt_policy_push_red_moon_to_blue_cube --planner none \
     --seeds 6000-6049 --workers 2 --videos 0 --no-report --no-progress --out eval_lt_policy
@@ -227,9 +239,9 @@ $SHIP lt_swm_ft7/best swm_langtable --eval-only lt_swm_ft7_eval.json --eval-only
     --eval eval_lt_ood_reach_purple_cube --eval eval_lt_ood_separate_green_moon --eval eval_lt_policy_swm \
     --note "data: scripts/build_default_models.sh (LangTable lane), seeds 0-99, plus branches of five base policies' samples (seeds 0-59 / 0-39, then with push_away seeds 0-39 / 40-59), then branches of four bases' samples (seeds 0-19) with the expert push branches and play, then branches of the shipped base's samples (seeds 0-39) with the same; held out: seeds 25-29,35-39,50-59,90-99 (the last two stages: 15-19,35-39,50-59)" \
     --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread, then scripts/defaults/swm_langtable_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_langtable_finetune2.yaml, 3,000 steps, then scripts/defaults/swm_langtable_finetune3.yaml (graded ranking loss), 3,000 steps, then scripts/defaults/swm_langtable_finetune4.yaml (graded loss at weight 2), 3,000 steps, then scripts/defaults/swm_langtable_finetune6.yaml (graded loss at weight 4, on branches of four bases), 3,000 steps, then the same recipe on branches of the shipped base, 3,000 steps"
-$SHIP og_swm_ft2/best swm_ogbench --eval-only og_swm_ft2_eval.json --eval eval_og_reach_red --eval eval_og_policy_swm \
-    --note "data: 100 expert stack_blue_yellow + 100 mix episodes with branches, seeds 0-99 (held out 90-99); then branches of the stack_blue_yellow / stack_blue_green bases' samples (seeds 0-29 / 0-19,25-29) and 30 + 30 expert / mix episodes with branches (seeds 100-129); held out: 25-29, 125-129; then 80 noisy reach episodes of the four cubes (seeds 200-279) and 50 reach episodes driven by the second stage's MPPI agent (seeds 300-349), both with reach-heavy branches, 15 base-policy episodes (seeds 0-14) and the expert / mix anchors; held out: 12-14, 125-129 and the last seeds of each reach block" \
-    --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread, then scripts/defaults/swm_ogbench_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_ogbench_finetune2.yaml (--init-from), 30 minutes (2,000 steps beside three other jobs)"
+$SHIP og_swm_ft3/best swm_ogbench --eval-only og_swm_ft3_eval.json --eval eval_og_reach_red --eval eval_og_policy_swm \
+    --note "data: 100 expert stack_blue_yellow + 100 mix episodes with branches, seeds 0-99 (held out 90-99); then branches of the stack_blue_yellow / stack_blue_green bases' samples (seeds 0-29 / 0-19,25-29) and 30 + 30 expert / mix episodes with branches (seeds 100-129); held out: 25-29, 125-129; then 80 noisy reach episodes of the four cubes (seeds 200-279) and 50 reach episodes driven by the second stage's MPPI agent (seeds 300-349), both with reach-heavy branches, 15 base-policy episodes (seeds 0-14) and the expert / mix anchors; held out: 12-14, 125-129 and the last seeds of each reach block; then the second stage's stacking collections and the 80 noisy reach episodes again, each shown on the default floor and re-rendered on random floors (held out 25-29, 125-129, 216-219, 236-239, 256-259, 276-279)" \
+    --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread, then scripts/defaults/swm_ogbench_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_ogbench_finetune2.yaml (--init-from), 30 minutes (2,000 steps beside three other jobs), then scripts/defaults/swm_ogbench_random_floors.yaml (--init-from, --max-steps 1000), 13 minutes"
 $SHIP lt_policy_push_red_moon_to_blue_cube/best policy_push_red_moon_to_blue_cube --eval eval_lt_policy \
     --note "data: 1,800 expert demonstrations (seeds 0-1799); training: scripts/defaults/policy_langtable.yaml, 45 minutes"
 $SHIP og_policy_stack_blue_yellow/best policy_stack_blue_yellow --eval eval_og_policy \
