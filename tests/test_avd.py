@@ -307,14 +307,11 @@ def test_cli_errors_exit_2(tmp_path, monkeypatch, capsys):
 
 
 def test_avd_cost_benchmark_times_each_variant_side_by_side(capsys):
-    import importlib.util
     import json
-    from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "avd_cost.py"
-    spec = importlib.util.spec_from_file_location("avd_cost", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    from repo_scripts import load_repo_script
+
+    bench = load_repo_script("benchmarks/avd_cost.py")
     assert bench.main(["--variants", "8,8,16:1", "8,8,16:2", "--repeats", "1", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)["rows"]
     assert [r["ddim_steps"] for r in rows] == [1, 2] and rows[0]["ratio_to_first"] == 1.0

@@ -1,7 +1,6 @@
 """The policy-improvement table command: resume without recomputing, --dry-run, MPPI's first
 candidates, and multi-step subgoal (and proposer) switching in the closed loop."""
 
-import importlib.util
 import json
 import os
 from pathlib import Path
@@ -9,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from repo_scripts import load_repo_script
 from test_idql import TINY_IDQL
 from test_planning import IMAGE, GO_RIGHT, StubModel, value_fn
 from test_policy_diffusion import TINY_RUN, tiny_policy
@@ -30,10 +30,7 @@ SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "policy_improvemen
 
 
 def load_script():
-    spec = importlib.util.spec_from_file_location("policy_improvement", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_repo_script("benchmarks/policy_improvement.py")
 
 
 @pytest.fixture(scope="module")
@@ -541,9 +538,7 @@ def test_multistep_closed_loop_switches_subgoal_and_policy_on_zero_horizon_answe
 
 
 def test_subgoal_trace_shows_each_decisions_done_scores_the_agents_subgoal_and_the_envs(tmp_path, monkeypatch):
-    spec = importlib.util.spec_from_file_location("subgoal_trace", SCRIPT.parent / "subgoal_trace.py")
-    trace = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(trace)
+    trace = load_repo_script("benchmarks/subgoal_trace.py")
     monkeypatch.setattr(SemanticWorldModel, "load", staticmethod(lambda path: FlippingWorldModel(flip_after=2)))
     for i in (0, 1):
         tiny_policy(seed=i).save(tmp_path / f"policy{i}")
@@ -564,9 +559,7 @@ def test_subgoal_trace_shows_each_decisions_done_scores_the_agents_subgoal_and_t
 
 
 def test_subgoal_trace_sums_up_spells_by_length_and_what_the_completion_test_read_in_them():
-    spec = importlib.util.spec_from_file_location("subgoal_trace", SCRIPT.parent / "subgoal_trace.py")
-    trace = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(trace)
+    trace = load_repo_script("benchmarks/subgoal_trace.py")
 
     def dec(step, score, on=0, env=0):  # noqa: ANN001
         return {"step": step, "done_scores": [score, 0.0], "subgoal_before": on, "subgoal": on, "env_subgoal": env}

@@ -2,18 +2,10 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "ship_checkpoint.py"
-
-
-def _ship():
-    spec = importlib.util.spec_from_file_location("ship_checkpoint", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from repo_scripts import load_repo_script
 
 
 def _eval_folder(tmp: Path, **config) -> Path:
@@ -25,7 +17,7 @@ def _eval_folder(tmp: Path, **config) -> Path:
 
 
 def test_success_line_names_a_completion_threshold_only_when_one_was_set(tmp_path):
-    ship = _ship()
+    ship = load_repo_script("scripts/ship_checkpoint.py")
     a, b = tmp_path / "a", tmp_path / "b"
     a.mkdir(), b.mkdir()
     with_threshold = ship.success_line(_eval_folder(a, done_threshold=0.7))

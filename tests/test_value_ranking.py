@@ -2,29 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-from types import ModuleType
-
 import numpy as np
 import pytest
 import torch
+from repo_scripts import load_repo_script
 
-REPO = Path(__file__).resolve().parents[1]
 BLUE, YELLOW = 1, 2  # stack_blue_yellow: cube a, cube b
 
 
-def _load_benchmark(script: str, name: str) -> ModuleType:
-    """benchmarks/ is not a package: load the script from its path."""
-    spec = importlib.util.spec_from_file_location(name, REPO / "benchmarks" / script)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod  # dataclasses look their module up while the class is built
-    spec.loader.exec_module(mod)
-    return mod
-
-
-VR = _load_benchmark("value_ranking.py", "value_ranking_benchmark")
+VR = load_repo_script("benchmarks/value_ranking.py")
 
 
 def _state(gripper, cubes, grasped=(), touching=()) -> dict[str, np.ndarray]:  # noqa: ANN001
@@ -193,7 +179,7 @@ def test_push_terms_report_on_a_langtable_episode() -> None:
     from swmctl.model.swm import SemanticWorldModel
     from swmctl.planning.spec import load_task_spec, spec_questions
 
-    PT = _load_benchmark("push_terms.py", "push_terms_benchmark")
+    PT = load_repo_script("benchmarks/push_terms.py")
     task = "push_red_moon_to_blue_cube"
     torch.manual_seed(0)
     model = SemanticWorldModel.build(list(spec_questions(load_task_spec("langtable", task))),
