@@ -192,8 +192,7 @@ ogbench_lane() {
   for c in $RF; do swmctl random-floors $c --out ${c}_rf --no-progress; done
   [ -f og_saqa_rf/meta.json ] || swmctl make-saqa $RF $(for c in $RF; do echo ${c}_rf; done) --out og_saqa_rf \
       --test-seeds 25-29,125-129,216-219,236-239,256-259,276-279 --no-progress
-  swmctl train --saqa og_saqa_rf --out og_swm_ft3 --config "$CFG/swm_ogbench_random_floors.yaml" --max-steps 1000 \
-      --init-from og_swm_ft2
+  swmctl train --saqa og_saqa_rf --out og_swm_ft3 --config "$CFG/swm_ogbench_random_floors.yaml" --init-from og_swm_ft2
   swmctl train --eval-only --model og_swm_ft3 --saqa og_saqa_rf --json > og_swm_ft3_eval.json
 }
 
@@ -241,7 +240,7 @@ $SHIP lt_swm_ft7/best swm_langtable --eval-only lt_swm_ft7_eval.json --eval-only
     --note "training: scripts/defaults/swm_langtable.yaml, 60 minutes on one CPU thread, then scripts/defaults/swm_langtable_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_langtable_finetune2.yaml, 3,000 steps, then scripts/defaults/swm_langtable_finetune3.yaml (graded ranking loss), 3,000 steps, then scripts/defaults/swm_langtable_finetune4.yaml (graded loss at weight 2), 3,000 steps, then scripts/defaults/swm_langtable_finetune6.yaml (graded loss at weight 4, on branches of four bases), 3,000 steps, then the same recipe on branches of the shipped base, 3,000 steps"
 $SHIP og_swm_ft3/best swm_ogbench --eval-only og_swm_ft3_eval.json --eval eval_og_reach_red --eval eval_og_policy_swm \
     --note "data: 100 expert stack_blue_yellow + 100 mix episodes with branches, seeds 0-99 (held out 90-99); then branches of the stack_blue_yellow / stack_blue_green bases' samples (seeds 0-29 / 0-19,25-29) and 30 + 30 expert / mix episodes with branches (seeds 100-129); held out: 25-29, 125-129; then 80 noisy reach episodes of the four cubes (seeds 200-279) and 50 reach episodes driven by the second stage's MPPI agent (seeds 300-349), both with reach-heavy branches, 15 base-policy episodes (seeds 0-14) and the expert / mix anchors; held out: 12-14, 125-129 and the last seeds of each reach block; then the second stage's stacking collections and the 80 noisy reach episodes again, each shown on the default floor and re-rendered on random floors (held out 25-29, 125-129, 216-219, 236-239, 256-259, 276-279)" \
-    --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread, then scripts/defaults/swm_ogbench_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_ogbench_finetune2.yaml (--init-from), 30 minutes (2,000 steps beside three other jobs), then scripts/defaults/swm_ogbench_random_floors.yaml (--init-from, --max-steps 1000), 13 minutes"
+    --note "training: scripts/defaults/swm_ogbench.yaml, 45 minutes on one CPU thread, then scripts/defaults/swm_ogbench_finetune.yaml (--init-from), 30 minutes, then scripts/defaults/swm_ogbench_finetune2.yaml (--init-from), 30 minutes (2,000 steps beside three other jobs), then scripts/defaults/swm_ogbench_random_floors.yaml (--init-from), 1,000 steps in 13 minutes"
 $SHIP lt_policy_push_red_moon_to_blue_cube/best policy_push_red_moon_to_blue_cube --eval eval_lt_policy \
     --note "data: 1,800 expert demonstrations (seeds 0-1799); training: scripts/defaults/policy_langtable.yaml, 45 minutes"
 $SHIP og_policy_stack_blue_yellow/best policy_stack_blue_yellow --eval eval_og_policy \

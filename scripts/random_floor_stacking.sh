@@ -7,7 +7,8 @@
 #   bash scripts/random_floor_stacking.sh [WORK_DIR]         (default WORK_DIR: build/random_floors)
 #   SMOKE=1 bash scripts/random_floor_stacking.sh /tmp/rf     (every step on 1-2 seeds, short episodes:
 #                                                              checks the commands, measures nothing)
-#   TRAIN_STEPS=3000 bash scripts/random_floor_stacking.sh    (another fine-tune length; default 1,000)
+#   TRAIN_STEPS=3000 bash scripts/random_floor_stacking.sh    (another fine-tune length; default: the
+#                                                              config's 1,000)
 #
 # Why (docs/world-model.md, "OGBench on random floors"; docs/base-policy.md, thirty-seventh session):
 # the shipped model reads a median "grasped" of 0.011 on the expert's red-on-green lifts in the new
@@ -48,7 +49,7 @@ if [ "${SMOKE:-0}" = 1 ]; then
 else
   S_POL_BY=0-29; S_POL_BG=0-19,25-29; S_ANCHOR=100-129; S_REACH_R=200-219; S_REACH_B=220-239
   S_REACH_G=240-259; S_REACH_Y=260-279; TEST=25-29,125-129,216-219,236-239,256-259,276-279
-  STEPS=""; TRAIN="--max-steps ${TRAIN_STEPS:-1000}"; CT="--seeds 9100-9111"; TABLE="--seeds 6000-6049"
+  STEPS=""; TRAIN=${TRAIN_STEPS:+--max-steps $TRAIN_STEPS}; CT="--seeds 9100-9111"; TABLE="--seeds 6000-6049"
 fi
 
 # data: the second stage's collections (branches of the two stacking bases' samples, expert and mix
