@@ -8,14 +8,14 @@ import json
 import numpy as np
 import pytest
 import torch
-from test_value_ranking import _load_benchmark
+from repo_scripts import load_repo_script
 
 from swmctl.envs.langtable.tasks import parse_task
 from swmctl.model.actions import ActionStats
 from swmctl.model.swm import SemanticWorldModel
 from swmctl.planning.spec import Subgoal, Term, load_task_spec, spec_questions
 
-CT = _load_benchmark("completion_test.py", "completion_test_benchmark")
+CT = load_repo_script("benchmarks/completion_test.py")
 MS1 = CT.MULTISTEP_TASKS[0]
 
 

@@ -10,7 +10,8 @@ from repo_scripts import load_repo_script
 BLUE, YELLOW = 1, 2  # stack_blue_yellow: cube a, cube b
 
 
-VR = load_repo_script("benchmarks/value_ranking.py")
+# the name benchmarks/push_terms.py finds it under, so that both use this one module
+VR = load_repo_script("benchmarks/value_ranking.py", "value_ranking_benchmark")
 
 
 def _state(gripper, cubes, grasped=(), touching=()) -> dict[str, np.ndarray]:  # noqa: ANN001
